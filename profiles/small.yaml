@@ -1,0 +1,69 @@
+# RobMRAG benchmark parameters. This file is the 'small' profile (profiles/small.yaml);
+# profiles/ holds the others. Field docs: robmrag/config.py and robmrag/sim/config.py.
+
+# Shared by every stage.
+base: {profile: small, seed: 0, workers: 2, data_dir: data}
+
+# Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder.
+assets: {source: procedural, partnet_root: null, instances_per_category: 10, train_fraction: 0.8}
+
+# Physics and lights of an episode (released protocol values).
+scene: {timestep: 0.002, gravity: -9.81, solver_position_iterations: 20, solver_velocity_iterations: 1,
+  static_friction: 4.0, dynamic_friction: 4.0, restitution: 0.01, joint_damping: 10.0, ambient: 0.5, settle_still_steps: 250,
+  settle_max_steps: 20000, settle_qvel_tol: 0.001, settle_check_every: 50}
+
+# Episode cameras: 336x336, fovy 35, on a sphere in front of the object.
+camera:
+  width: 336
+  height: 336
+  fovy_deg: 35.0
+  near: 0.01
+  far: 100.0
+  theta_range: [2.199115, 4.08407]
+  phi_range: [0.523599, 1.047198]
+  dist_range: [4.5, 5.5]
+  reference_diagonal: 2.0
+
+# How episodes are drawn and accepted by the oracle pull (released collection).
+episodes:
+  scale_range: [0.7, 1.2]
+  p_closed: 0.8
+  p_joint_lower: 0.5
+  aff_threshold: 0.6
+  normal_noise_mean: -0.01
+  normal_noise_std: 0.01
+  accept_delta: 0.1
+  accept_rel: 0.5
+  accept_direction: 0.5
+  max_trials: 1
+
+# How an action is executed: approach, suction on contact, pull; success measures.
+rollout:
+  mode: straight
+  wait_steps: 2000
+  approach_steps: 2000
+  contact_wait_steps: 2000
+  pull_steps: 2000
+  post_pull_wait_steps: 2000
+  start_dist: 0.15
+  contact_dist: 0.1
+  pull_dist: 0.5
+  suction_stiffness: 45000.0
+  suction_damping: 0.0
+  gripper_scale: 1.2
+  contact_tol: 0.002
+  contact_check_every: 5
+  flip_with_gt_normal: false
+  deltas: [0.01, 0.03, 0.1]
+  rel_threshold: 0.5
+  direction_threshold: 0.3
+  render_final: true
+  aia_step: 0.04
+  aia_candidates: 6
+  aia_cone_deg: 15.0
+  aia_probe_steps: 100
+  aia_move_steps: 200
+  aia_follow: 0.5
+
+# The frozen test episodes.
+testset: {episodes_per_category: 8, max_candidates_per_episode: 6}

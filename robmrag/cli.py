@@ -1,0 +1,62 @@
+"""The ``robmrag`` command line.
+
+- ``robmrag stage STAGE``: run one pipeline stage's notebook (what ``dvc repro`` calls).
+- ``robmrag bench sim``: simulator costs and the benchmark's difficulty, one JSON line.
+- ``robmrag categories``: the 30 categories and their split.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _cmd_stage(args: argparse.Namespace) -> None:
+    from robmrag.nb import main as nb_main
+
+    nb_main([args.stage, "--params", args.params])
+
+
+def _cmd_categories(_: argparse.Namespace) -> None:
+    from robmrag.assets.categories import all_categories
+
+    for c in all_categories():
+        print(f"{c.index:2d} {c.name:17s} {c.split:6s} parts={','.join(c.parts)}")
+
+
+def _cmd_bench(args: argparse.Namespace) -> None:
+    if args.what == "sim":
+        from robmrag.benchmarks import bench_sim_cli
+
+        result = bench_sim_cli(params_file=args.params, n_per_category=args.n,
+                               workers=args.workers, fresh=args.fresh)
+    else:
+        raise SystemExit(f"robmrag bench: unknown bench {args.what!r}; expected: sim")
+    print(json.dumps(result, sort_keys=True))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``robmrag`` console script."""
+    ap = argparse.ArgumentParser(prog="robmrag", description="RobMRAG benchmark tools")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    st = sub.add_parser("stage", help="run one pipeline stage notebook")
+    st.add_argument("stage")
+    st.add_argument("--params", default="params.yaml")
+    st.set_defaults(func=_cmd_stage)
+    ca = sub.add_parser("categories", help="list the 30 categories")
+    ca.set_defaults(func=_cmd_categories)
+    be = sub.add_parser("bench", help="benchmarks; each prints one JSON line")
+    be.add_argument("what", choices=["sim"])
+    be.add_argument("--params", default="params.yaml")
+    be.add_argument("--n", type=int, default=2, help="episodes per category")
+    be.add_argument("--workers", type=int, default=2)
+    be.add_argument("--fresh", type=int, default=4,
+                    help="episodes to time as a fresh process each (the released harness)")
+    be.set_defaults(func=_cmd_bench)
+    args = ap.parse_args(argv)
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,237 @@
+"""``params.yaml`` as frozen dataclasses: one per section, validated, with clear errors.
+
+Every section of ``params.yaml`` maps onto one frozen dataclass (each field documented in its
+class). Unknown sections and keys, wrong types and out-of-range values raise
+:class:`robmrag.errors.ConfigError` naming the file, the dotted key and what was expected.
+Stages read whole sections (``STAGE_SECTIONS``); DVC tracks them the same way in ``dvc.yaml``.
+
+A *profile* (``small``, ``paper``, ``tiny``) is nothing but a set of values: ``profiles/*.yaml``
+hold complete alternatives to ``params.yaml``; no code branches on the profile's name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from robmrag.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class BaseConfig:
+    """Settings every stage shares.
+
+    Attributes:
+        profile: A label for reports only (``small``, ``paper``, ``tiny``); never branched on.
+        seed: Master seed; every stage derives its own seeds from it.
+        workers: Worker processes for simulation-heavy stages (long-lived, one renderer each).
+        data_dir: Where stages write their data (relative to the project root).
+    """
+
+    profile: str = "small"
+    seed: int = 0
+    workers: int = 2
+    data_dir: str = "data"
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ConfigError("base.workers", "an integer >= 1", got=self.workers)
+
+
+@dataclass(frozen=True)
+class AssetsConfig:
+    """The articulated objects (``assets`` stage).
+
+    Attributes:
+        source: ``procedural`` (generated here for all 30 categories) or ``partnet-mobility``
+            (real PartNet-Mobility folders under ``partnet_root``).
+        partnet_root: Folder holding PartNet-Mobility model folders (``<id>/mobility.urdf``).
+        instances_per_category: Procedural instances generated per category.
+        train_fraction: Fraction of a seen category's instances used for training (the KB and
+            fine-tuning); the rest, and every instance of an unseen category, are test.
+    """
+
+    source: str = "procedural"
+    partnet_root: str | None = None
+    instances_per_category: int = 10
+    train_fraction: float = 0.8
+
+    def __post_init__(self) -> None:
+        if self.source not in ("procedural", "partnet-mobility"):
+            raise ConfigError("assets.source", "'procedural' or 'partnet-mobility'", got=self.source)
+        if self.source == "partnet-mobility" and not self.partnet_root:
+            raise ConfigError("assets.partnet_root", "a folder when source is partnet-mobility")
+        if self.instances_per_category < 1:
+            raise ConfigError("assets.instances_per_category", "an integer >= 1",
+                              got=self.instances_per_category)
+        if not 0.0 < self.train_fraction < 1.0:
+            raise ConfigError("assets.train_fraction", "a number in (0, 1)", got=self.train_fraction)
+
+
+@dataclass(frozen=True)
+class TestsetConfig:
+    """The frozen test episodes (``testset`` stage).
+
+    Attributes:
+        episodes_per_category: Accepted episodes wanted per category (the released set has 50+).
+        max_candidates_per_episode: Candidate episodes drawn per wanted episode before giving
+            up on a category (each gets ``episodes.max_trials`` oracle pulls); the acceptance rate
+            is reported per category.
+            The acceptance test itself is the ``episodes`` section's (``accept_*``).
+    """
+
+    episodes_per_category: int = 8
+    max_candidates_per_episode: int = 6
+
+    def __post_init__(self) -> None:
+        if self.episodes_per_category < 1:
+            raise ConfigError("testset.episodes_per_category", "an integer >= 1",
+                              got=self.episodes_per_category)
+        if self.max_candidates_per_episode < 1:
+            raise ConfigError("testset.max_candidates_per_episode", "an integer >= 1",
+                              got=self.max_candidates_per_episode)
+
+
+def _section_types() -> dict[str, type]:
+    from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig, RolloutConfig, SceneConfig
+
+    return {
+        "base": BaseConfig,
+        "assets": AssetsConfig,
+        "scene": SceneConfig,
+        "camera": CameraConfig,
+        "episodes": EpisodeSamplingConfig,
+        "rollout": RolloutConfig,
+        "testset": TestsetConfig,
+    }
+
+
+SIM_SECTIONS = ["scene", "camera", "episodes", "rollout"]
+
+#: The params.yaml sections each stage reads (and DVC tracks for it).
+STAGE_SECTIONS: dict[str, list[str]] = {
+    "assets": ["base", "assets", *SIM_SECTIONS],
+    "testset": ["base", "assets", *SIM_SECTIONS, "testset"],
+}
+
+
+@dataclass(frozen=True)
+class Params:
+    """All of ``params.yaml``."""
+
+    base: BaseConfig
+    assets: AssetsConfig
+    scene: Any
+    camera: Any
+    episodes: Any
+    rollout: Any
+    testset: TestsetConfig
+
+
+def _coerce(value: Any, tp: Any, key: str, file: str | None) -> Any:
+    """Check ``value`` against the annotation ``tp`` (turning lists into tuples)."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, key, file)
+            except ConfigError as e:
+                errors.append(e.expected)
+        raise ConfigError(key, " or ".join(errors), got=value, file=file)
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(key, "one of " + ", ".join(map(repr, args)), got=value, file=file)
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(key, f"a list ({tp})", got=value, file=file)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{key}[{i}]", file) for i, v in enumerate(value))
+        if args and len(args) != len(value):
+            raise ConfigError(key, f"a list of {len(args)} values", got=value, file=file)
+        return tuple(_coerce(v, a, f"{key}[{i}]", file) for i, (a, v) in
+                     enumerate(zip(args or [Any] * len(value), value, strict=True)))
+    if origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(key, "a mapping", got=value, file=file)
+        return dict(value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(key, "a number", got=value, file=file)
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(key, "an integer", got=value, file=file)
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(key, "true or false", got=value, file=file)
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(key, "a string", got=value, file=file)
+        return value
+    return value
+
+
+def build_section(name: str, cls: type, data: dict | None, file: str | None = None) -> Any:
+    """Build the dataclass ``cls`` of section ``name`` from ``data``, rejecting unknown keys."""
+    data = data or {}
+    if not isinstance(data, dict):
+        raise ConfigError(name, "a mapping of keys to values", got=data, file=file)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - fields)
+    if unknown:
+        raise ConfigError(f"{name}.{unknown[0]}", f"one of the keys {sorted(fields)}",
+                          got=data[unknown[0]], file=file)
+    kwargs = {k: _coerce(v, hints[k], f"{name}.{k}", file) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError as e:
+        if e.file is None:
+            raise ConfigError(e.key, e.expected, got=e.got, file=file) from None
+        raise
+
+
+def params_from_dict(raw: dict, file: str | None = None) -> Params:
+    """Validate a whole params mapping; sections that are absent take their defaults."""
+    sections = _section_types()
+    if not isinstance(raw, dict):
+        raise ConfigError("<top level>", "a mapping of sections", got=type(raw).__name__, file=file)
+    unknown = sorted(set(raw) - set(sections))
+    if unknown:
+        raise ConfigError(unknown[0], f"one of the sections {sorted(sections)}", file=file)
+    built = {n: build_section(n, cls, raw.get(n), file) for n, cls in sections.items()}
+    return Params(**built)
+
+
+def load_params(path: str | Path = "params.yaml") -> tuple[dict, Params]:
+    """Read and validate ``params.yaml``; return the raw mapping and the typed :class:`Params`."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("<file>", f"a params file at {path}", file=str(path))
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError("<syntax>", f"valid YAML ({e})", file=str(path)) from None
+    return raw, params_from_dict(raw, file=str(path))
+
+
+def from_sections(**sections: dict) -> Params:
+    """Build :class:`Params` from section dicts, as notebooks receive them from the runner."""
+    return params_from_dict({k: v for k, v in sections.items() if v is not None})

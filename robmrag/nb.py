@@ -1,0 +1,116 @@
+"""The papermill runner: one DVC stage = one line that executes one notebook.
+
+Usage (what ``dvc.yaml`` calls)::
+
+    python -m robmrag.nb STAGE [--params params.yaml] [--item KEY=VALUE ...]
+
+``STAGE`` names the step (``assets``, ``testset``, ...). The runner
+
+1. finds the notebook ``notebooks/NN_STAGE.py`` (jupytext percent format; only text sources are
+   committed) and the sections of ``params.yaml`` the stage reads (``STAGE_SECTIONS``),
+2. validates the whole of ``params.yaml`` through :mod:`robmrag.config` (a typo fails here, before
+   any work, with the file and key named),
+3. converts the notebook in memory, sets the ``robmrag`` kernel (installed into the virtual
+   environment by ``scripts/setup.sh``), creates the output folder, and runs
+   ``papermill.execute_notebook`` with one parameter per section (a dict) plus ``item`` for
+   ``foreach``/``matrix`` stages, streaming cell output to the terminal,
+4. writes the executed notebook to ``reports/executed/NN_STAGE[@ITEM].ipynb``.
+
+Downstream stages never read executed notebooks: notebooks write their data through the library.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from robmrag.config import STAGE_SECTIONS, load_params
+
+KERNEL_NAME = "robmrag"
+
+
+def find_notebook(stage: str, notebooks_dir: Path = Path("notebooks")) -> Path:
+    """The notebook of ``stage``: ``notebooks/NN_<stage>.py``."""
+    hits = sorted(notebooks_dir.glob(f"[0-9][0-9]_{stage}.py"))
+    if len(hits) != 1:
+        raise SystemExit(
+            f"robmrag.nb: expected exactly one notebook {notebooks_dir}/NN_{stage}.py, "
+            f"found {[str(h) for h in hits]}"
+        )
+    return hits[0]
+
+
+def _parse_item(pairs: list[str]) -> dict[str, str]:
+    item: dict[str, str] = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise SystemExit(f"robmrag.nb: --item expects KEY=VALUE, got {pair!r}")
+        k, v = pair.split("=", 1)
+        item[k] = v
+    return item
+
+
+def run_stage(
+    stage: str,
+    params_file: Path = Path("params.yaml"),
+    item: dict[str, str] | None = None,
+    out_dir: Path = Path("reports/executed"),
+    log_output: bool = True,
+) -> Path:
+    """Execute the notebook of ``stage`` with its ``params.yaml`` sections; return the output path."""
+    import jupytext
+    import papermill
+
+    if stage not in STAGE_SECTIONS:
+        raise SystemExit(
+            f"robmrag.nb: unknown stage {stage!r}; expected one of {sorted(STAGE_SECTIONS)}"
+        )
+    raw, _ = load_params(params_file)  # validates everything, raises ConfigError on bad input
+    source = find_notebook(stage)
+    nb = jupytext.read(source)
+    nb.metadata["kernelspec"] = {"name": KERNEL_NAME, "display_name": KERNEL_NAME,
+                                 "language": "python"}
+    nb.metadata.setdefault("jupytext", {})["source"] = str(source)
+    parameters: dict[str, object] = {s: raw.get(s, {}) for s in STAGE_SECTIONS[stage]}
+    parameters["params_file"] = str(params_file)
+    suffix = ""
+    if item:
+        parameters["item"] = item
+        suffix = "@" + "-".join(f"{v}" for v in item.values())
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f"{source.stem}{suffix}.ipynb"
+    tmp_in = out_dir / f".{source.stem}{suffix}.input.ipynb"
+    jupytext.write(nb, tmp_in)
+    try:
+        papermill.execute_notebook(
+            str(tmp_in),
+            str(out),
+            parameters=parameters,
+            kernel_name=KERNEL_NAME,
+            log_output=log_output,
+            progress_bar=False,
+            cwd=str(Path.cwd()),
+            stdout_file=sys.stdout if not log_output else None,
+        )
+    finally:
+        tmp_in.unlink(missing_ok=True)
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command-line entry point of ``python -m robmrag.nb``."""
+    ap = argparse.ArgumentParser(prog="python -m robmrag.nb", description=__doc__.split("\n")[0])
+    ap.add_argument("stage")
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--item", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--out-dir", type=Path, default=Path("reports/executed"))
+    ap.add_argument("--quiet", action="store_true", help="do not stream cell output")
+    args = ap.parse_args(argv)
+    out = run_stage(args.stage, args.params, _parse_item(args.item) or None, args.out_dir,
+                    log_output=not args.quiet)
+    print(f"robmrag.nb: wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

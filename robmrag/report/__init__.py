@@ -1,0 +1,1 @@
+"""Tables and figures for the reports (pandas -> Markdown/LaTeX/HTML, matplotlib)."""

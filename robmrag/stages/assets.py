@@ -1,0 +1,82 @@
+"""The ``assets`` stage: build the asset library, split it, render the gallery."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from robmrag.assets import build_library, category_names, iter_assets
+from robmrag.config import Params
+
+GALLERY_PATH = Path("reports/figures/assets_gallery.png")
+METRICS_PATH = Path("reports/metrics/assets.json")
+
+
+@dataclass
+class AssetsResult:
+    """What the stage produced.
+
+    Attributes:
+        index: The library index (one row per instance).
+        counts: Instances per category and split, in the RobMRAG category order.
+        gallery_path: The gallery figure.
+    """
+
+    index: pd.DataFrame
+    counts: pd.DataFrame
+    gallery_path: Path
+
+
+def assets_dir(P: Params) -> Path:
+    """Where the asset library lives."""
+    return Path(P.base.data_dir) / "assets"
+
+
+def count_table(index: pd.DataFrame) -> pd.DataFrame:
+    """Instances per category (rows, RobMRAG order) and split (columns)."""
+    counts = index.pivot_table(index="category", columns="split", values="instance_id",
+                               aggfunc="count", fill_value=0)
+    for col in ("train", "test"):
+        if col not in counts:
+            counts[col] = 0
+    counts = counts.reindex([c for c in category_names() if c in counts.index])[["train", "test"]]
+    from robmrag.assets.categories import get_category
+
+    counts.insert(0, "split", [get_category(c).split for c in counts.index])
+    return counts
+
+
+def run_assets(P: Params) -> AssetsResult:
+    """Build ``data/assets`` (+ ``index.csv``), ``reports/metrics/assets.json`` and the gallery."""
+    out = assets_dir(P)
+    index = build_library(
+        out,
+        instances_per_category=P.assets.instances_per_category,
+        seed=P.base.seed,
+        train_fraction=P.assets.train_fraction,
+        source=P.assets.source,
+        partnet_root=P.assets.partnet_root,
+    )
+    counts = count_table(index)
+    missing = [c for c in category_names() if c not in counts.index or counts.loc[c, "test"] == 0]
+    if missing:
+        raise RuntimeError(f"assets: no test instances for categories {missing}")
+    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
+    METRICS_PATH.write_text(json.dumps({
+        "source": P.assets.source,
+        "n_instances": int(len(index)),
+        "n_train": int((index.split == "train").sum()),
+        "n_test": int((index.split == "test").sum()),
+        "n_categories": int(index.category.nunique()),
+    }, indent=2, sort_keys=True) + "\n")
+    from robmrag.report.gallery import render_assets_gallery
+
+    first: dict = {}
+    for a in iter_assets(index, out):
+        first.setdefault(a.category, a)
+    gallery = render_assets_gallery([first[c] for c in category_names() if c in first], P,
+                                    GALLERY_PATH)
+    return AssetsResult(index=index, counts=counts, gallery_path=gallery)

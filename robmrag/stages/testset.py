@@ -1,0 +1,313 @@
+"""The ``testset`` stage: frozen, replayable test episodes, each solvable by an oracle pull.
+
+For each category, candidate episodes (trials) are drawn from its test instances in a fixed order
+(trial ``t`` uses instance ``t mod n`` and its own seed), each is kept only if the oracle pull
+passes the released acceptance test, and the first ``episodes_per_category`` accepted trials (by
+trial index) form the category's test episodes. Trials run in rounds on long-lived workers; since
+a trial depends only on its index, the set is the same whatever the worker count. Every trial is
+appended to ``trials.jsonl`` as it finishes, so a killed run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from PIL import Image
+
+from robmrag.assets import category_names, get_category, load_library, make_instruction
+from robmrag.config import Params
+from robmrag.parallel import run_tasks
+from robmrag.sim.types import EpisodeSpec, Observation
+
+FIGURE_PATH = Path("reports/figures/testset_samples.png")
+METRICS_PATH = Path("reports/metrics/testset.json")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One candidate episode to draw and try."""
+
+    category: str
+    trial: int
+    asset_dir: str
+    instance_id: str
+    seed: tuple[int, ...]
+
+
+@dataclass
+class TestsetResult:
+    """What the stage produced.
+
+    Attributes:
+        episodes: One row per accepted test episode.
+        summary: Per category: split, accepted, trials, acceptance rate.
+        figure_path: One accepted episode per category with the oracle contact.
+    """
+
+    episodes: pd.DataFrame
+    summary: pd.DataFrame
+    figure_path: Path
+
+
+def testset_dir(P: Params) -> Path:
+    """Where the test set lives."""
+    return Path(P.base.data_dir) / "testset"
+
+
+def fingerprint(P: Params, index: pd.DataFrame) -> str:
+    """A hash of everything a trial's result depends on (for safe resumption)."""
+    blob = json.dumps({
+        "seed": P.base.seed,
+        "sections": {s: dataclasses.asdict(getattr(P, s))
+                     for s in ("scene", "camera", "episodes", "rollout")},
+        "index": index.sort_values(["category", "instance_id"]).to_dict("records"),
+    }, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------- worker side
+_WORLD: Any = None
+_P: Params | None = None
+
+
+def _init(P: Params) -> None:
+    global _WORLD, _P
+    from robmrag.sim.world import SimWorld
+
+    _P = P
+    _WORLD = SimWorld(P.scene, gripper_scale=P.rollout.gripper_scale)
+
+
+def position_word(obs: Observation, asset: Any, link_name: str) -> str | None:
+    """``top``/``bottom``/``left``/``right``/``middle`` when several visible parts share the
+    target's semantic (e.g. three drawers), from their image centroids; else ``None``."""
+    try:
+        semantic = asset.part(link_name).semantic
+    except KeyError:
+        return None
+    cents: dict[str, tuple[float, float]] = {}
+    for p in asset.parts:
+        if p.semantic != semantic or p.link_name not in obs.link_names:
+            continue
+        m = obs.link_seg == obs.link_names.index(p.link_name)
+        if m.sum() >= 20:
+            r, c = np.nonzero(m)
+            cents[p.link_name] = (float(r.mean()), float(c.mean()))
+    if len(cents) < 2 or link_name not in cents:
+        return None
+    rows = np.array([v[0] for v in cents.values()])
+    cols = np.array([v[1] for v in cents.values()])
+    names = list(cents)
+    vertical = np.ptp(rows) >= np.ptp(cols)
+    key = rows if vertical else cols
+    order = list(np.argsort(key))
+    rank = order.index(names.index(link_name))
+    if rank == 0:
+        return "top" if vertical else "left"
+    if rank == len(names) - 1:
+        return "bottom" if vertical else "right"
+    return "middle"
+
+
+def _run_trial(t: Trial) -> dict:
+    from robmrag.assets import load_asset
+    from robmrag.sim.episodes import accept_episode, sample_episode
+
+    assert _P is not None and _WORLD is not None
+    P, world = _P, _WORLD
+    row: dict[str, Any] = {"category": t.category, "trial": t.trial, "instance_id": t.instance_id,
+                           "accepted": False}
+    try:
+        asset = load_asset(t.asset_dir)
+        rng = np.random.default_rng(list(t.seed))
+        ep = sample_episode(asset, rng, P.episodes, f"{t.category}/{t.instance_id}/t{t.trial:04d}",
+                            camera=P.camera, dof_names=world.dof_joint_names(asset))
+        acc = accept_episode(world, asset, ep, P.episodes,
+                             dataclasses.replace(P.rollout, render_final=False),
+                             rng=np.random.default_rng([*t.seed, 1]))
+        o = acc.outcome
+        row.update(accepted=bool(acc.accepted), failure=o.failure, dq=o.dq, dq_rel=o.dq_rel,
+                   direction_dot=o.direction_dot, attached=o.attached, oracle_pulls=acc.trials,
+                   wall_s=o.extra.get("wall_s"))
+        if acc.accepted:
+            obs = world.reset(asset, acc.episode)
+            semantic = asset.part(acc.episode.target_link).semantic
+            where = position_word(obs, asset, acc.episode.target_link)
+            text = make_instruction(t.category, semantic, np.random.default_rng([*t.seed, 2]),
+                                    position=where)
+            episode = dataclasses.replace(acc.episode, instruction=text)
+            row["episode"] = episode.to_dict()
+            row["rgb"] = obs.rgb
+    except Exception as e:  # noqa: BLE001 -- a trial that crashes is logged, not lost
+        row.update(accepted=False, failure="crash", error=f"{type(e).__name__}: {e}")
+    return row
+
+
+# ----------------------------------------------------------------------------- driver side
+def _load_log(path: Path, fp: str) -> dict[tuple[str, int], dict]:
+    done: dict[tuple[str, int], dict] = {}
+    if not path.exists():
+        return done
+    lines = path.read_text().splitlines()
+    if not lines or json.loads(lines[0]).get("fingerprint") != fp:
+        return done
+    for line in lines[1:]:
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:  # a line cut by a crash: that trial is simply redone
+            continue
+        done[(r["category"], r["trial"])] = r
+    return done
+
+
+def plan_round(done: dict[tuple[str, int], dict], cats: list[str], want: int, max_trials: int
+               ) -> list[tuple[str, int]]:
+    """The next trials to run: for each unfinished category, enough new trial indices (in order)
+    to reach ``want`` acceptances at the acceptance rate seen so far."""
+    todo = []
+    for c in cats:
+        mine = sorted(t for (cc, t) in done if cc == c)
+        n_acc = sum(1 for t in mine if done[(c, t)]["accepted"])
+        if n_acc >= want or len(mine) >= max_trials:
+            continue
+        rate = max(n_acc / len(mine), 0.2) if mine else 1.0
+        n_new = min(max_trials - len(mine), max(1, math.ceil((want - n_acc) / rate)))
+        start = (mine[-1] + 1) if mine else 0
+        todo += [(c, start + i) for i in range(n_new)]
+    return todo
+
+
+def run_testset(P: Params) -> TestsetResult:
+    """Draw and accept the test episodes; write ``data/testset`` and the metrics and figure."""
+    root = Path(P.base.data_dir) / "assets"
+    index = load_library(root)
+    out = testset_dir(P)
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    test = index[index.split == "test"]
+    cats = [c for c in category_names() if c in set(test.category)]
+    insts = {c: test[test.category == c].sort_values("instance_id") for c in cats}
+    want = P.testset.episodes_per_category
+    max_trials = want * P.testset.max_candidates_per_episode
+    fp = fingerprint(P, index)
+    log_path = out / "trials.jsonl"
+    done = _load_log(log_path, fp)
+    if done:
+        print(f"testset: resuming, {len(done)} trials already in {log_path}")
+    else:
+        log_path.write_text(json.dumps({"fingerprint": fp}) + "\n")
+
+    def make(c: str, t: int) -> Trial:
+        rows = insts[c]
+        r = rows.iloc[t % len(rows)]
+        return Trial(c, t, str(root / r.path), str(r.instance_id),
+                     (P.base.seed, 20, get_category(c).index, t))
+
+    with log_path.open("a") as log:
+        while todo := plan_round(done, cats, want, max_trials):
+            tasks = [make(c, t) for c, t in todo]
+            for _, row in run_tasks(
+                _run_trial, tasks, workers=P.base.workers, initializer=_init, initargs=(P,),
+                label=f"testset trials (round of {len(tasks)})", unit="trial",
+                summarize=lambda rs: f"accepted {sum(r['accepted'] for r in rs)}/{len(rs)}",
+            ):
+                rgb = row.pop("rgb", None)
+                if rgb is not None:
+                    Image.fromarray(rgb).save(out / "images" / image_name(row["episode"]["episode_id"]))
+                log.write(json.dumps(row, default=_json_default) + "\n")
+                log.flush()
+                done[(row["category"], row["trial"])] = row
+    return _finish(P, done, cats, want, out)
+
+
+def image_name(episode_id: str) -> str:
+    """The observation PNG's file name of an episode."""
+    return episode_id.replace("/", "__") + ".png"
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> TestsetResult:
+    rows, summary = [], []
+    for c in cats:
+        mine = [done[k] for k in sorted(k for k in done if k[0] == c)]
+        acc = [r for r in mine if r["accepted"]][:want]
+        for r in acc:
+            rows.append({**r["episode"], "split": get_category(c).split})
+        fails = pd.Series([r.get("failure") or "rejected" for r in mine if not r["accepted"]])
+        summary.append({
+            "category": c, "split": get_category(c).split, "episodes": len(acc),
+            "trials": len(mine), "accepted_trials": sum(r["accepted"] for r in mine),
+            "acceptance_rate": round(sum(r["accepted"] for r in mine) / max(len(mine), 1), 4),
+            "top_rejection": fails.value_counts().index[0] if len(fails) else "",
+        })
+    episodes = pd.DataFrame(rows)
+    with (out / "episodes.jsonl").open("w") as f:
+        for r in rows:
+            f.write(json.dumps(r, default=_json_default) + "\n")
+    summ = pd.DataFrame(summary).set_index("category")
+    short = summ[summ.episodes < want]
+    if len(short):
+        print(f"testset: WARNING: fewer than {want} episodes for {list(short.index)}")
+    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
+    METRICS_PATH.write_text(json.dumps({
+        "episodes": int(len(episodes)),
+        "episodes_seen": int((episodes.split == "seen").sum()) if len(episodes) else 0,
+        "episodes_unseen": int((episodes.split == "unseen").sum()) if len(episodes) else 0,
+        "trials": int(summ.trials.sum()),
+        "acceptance_rate": round(float(summ.accepted_trials.sum() / max(summ.trials.sum(), 1)), 4),
+        "per_category": summ.drop(columns=["top_rejection"]).reset_index().to_dict("records"),
+    }, indent=2, sort_keys=True) + "\n")
+    fig = render_testset_figure(episodes, out / "images", FIGURE_PATH)
+    return TestsetResult(episodes=episodes, summary=summ, figure_path=fig)
+
+
+def load_testset(data_dir: str | Path = "data") -> list[EpisodeSpec]:
+    """The frozen test episodes, in category order."""
+    path = Path(data_dir) / "testset" / "episodes.jsonl"
+    eps = []
+    for line in path.read_text().splitlines():
+        d = json.loads(line)
+        d.pop("split", None)
+        eps.append(EpisodeSpec.from_dict(d))
+    return eps
+
+
+def render_testset_figure(episodes: pd.DataFrame, images: Path, out_path: Path,
+                          ncols: int = 6) -> Path:
+    """One accepted episode per category: its observation, the oracle contact and instruction."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    firsts = episodes.groupby("category", sort=False).head(1) if len(episodes) else episodes
+    n = max(len(firsts), 1)
+    nrows = math.ceil(n / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.0 * ncols, 3.3 * nrows))
+    axes = np.atleast_1d(axes).ravel()
+    for ax in axes:
+        ax.axis("off")
+    for ax, (_, r) in zip(axes, firsts.iterrows(), strict=False):
+        ax.imshow(Image.open(images / image_name(r.episode_id)))
+        row, col = r.oracle_pixel
+        ax.plot([col], [row], "o", ms=7, mfc="red", mec="white", mew=1.5)
+        ax.set_title(f"{r.category} [{r.split}]\n{r.instruction}", fontsize=7)
+    fig.suptitle("Test set: one accepted episode per category (red: the oracle's contact pixel)",
+                 fontsize=11)
+    fig.tight_layout()
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=90)
+    plt.close(fig)
+    return out_path
