@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
+from pathlib import Path
 from typing import Literal
 
 import yaml
@@ -40,7 +41,12 @@ class Category:
 
 @lru_cache(maxsize=1)
 def _load() -> tuple[tuple[Category, ...], tuple[str, ...]]:
-    text = resources.files("robmrag").joinpath("data/categories.yaml").read_text()
+    try:
+        text = resources.files("robmrag").joinpath("data/categories.yaml").read_text()
+    except (NotADirectoryError, FileNotFoundError, TypeError):
+        # an editable install made before robmrag/__init__.py existed maps robmrag as a namespace
+        # package, which importlib.resources cannot read; the file sits beside this package anyway
+        text = (Path(__file__).resolve().parents[1] / "data" / "categories.yaml").read_text()
     raw = yaml.safe_load(text)
     cats = []
     for i, row in enumerate(raw["categories"]):

@@ -64,7 +64,7 @@ def render_assets_gallery(assets: Sequence[AssetInfo], P: Any, out_path: Path,
     Returns:
         ``out_path``.
     """
-    from robmrag.sim.world import SimWorld
+    from robmrag.sim.world import SimWorld, dof_joint_names
 
     world = SimWorld(P.scene, gripper_scale=P.rollout.gripper_scale)
     n = len(assets)
@@ -74,7 +74,7 @@ def render_assets_gallery(assets: Sequence[AssetInfo], P: Any, out_path: Path,
     for ax in axes:
         ax.axis("off")
     for ax, asset in zip(axes, assets, strict=False):
-        ep = gallery_episode(asset, world.dof_joint_names(asset), P.camera)
+        ep = gallery_episode(asset, dof_joint_names(asset), P.camera)
         obs = world.reset(asset, ep)
         img = obs.rgb.astype(np.float32) / 255.0
         labels = []
@@ -102,7 +102,7 @@ def render_assets_gallery(assets: Sequence[AssetInfo], P: Any, out_path: Path,
         ax.set_title(f"{asset.category} ({asset.instance_id})", fontsize=9)
     fig.suptitle("Assets: one instance per category; movable parts outlined "
                  "(R = revolute, P = prismatic), joints 35% open", fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     out_path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_path, dpi=90)
     plt.close(fig)

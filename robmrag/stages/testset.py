@@ -120,6 +120,7 @@ def position_word(obs: Observation, asset: Any, link_name: str) -> str | None:
 def _run_trial(t: Trial) -> dict:
     from robmrag.assets import load_asset
     from robmrag.sim.episodes import accept_episode, sample_episode
+    from robmrag.sim.world import dof_joint_names
 
     assert _P is not None and _WORLD is not None
     P, world = _P, _WORLD
@@ -129,7 +130,7 @@ def _run_trial(t: Trial) -> dict:
         asset = load_asset(t.asset_dir)
         rng = np.random.default_rng(list(t.seed))
         ep = sample_episode(asset, rng, P.episodes, f"{t.category}/{t.instance_id}/t{t.trial:04d}",
-                            camera=P.camera, dof_names=world.dof_joint_names(asset))
+                            camera=P.camera, dof_names=dof_joint_names(asset))
         acc = accept_episode(world, asset, ep, P.episodes,
                              dataclasses.replace(P.rollout, render_final=False),
                              rng=np.random.default_rng([*t.seed, 1]))
@@ -306,7 +307,7 @@ def render_testset_figure(episodes: pd.DataFrame, images: Path, out_path: Path,
         ax.set_title(f"{r.category} [{r.split}]\n{r.instruction}", fontsize=7)
     fig.suptitle("Test set: one accepted episode per category (red: the oracle's contact pixel)",
                  fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     out_path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_path, dpi=90)
     plt.close(fig)

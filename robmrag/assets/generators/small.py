@@ -1,0 +1,268 @@
+"""Small household objects: lighters, scissors, pliers, bottles, pots, kettles, dispensers, faucets
+and suitcases."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robmrag.assets.generators.base import (
+    GAP,
+    Assembly,
+    ObjectModel,
+    choice,
+    color,
+    contrast,
+    front_handle,
+    horizontal_labels,
+    lid_on_top,
+    register_generator,
+    shifted,
+    u,
+)
+from robmrag.assets.urdf import Shape, box, cylinder
+
+
+@register_generator("Lighter")
+def lighter(rng: np.random.Generator) -> ObjectModel:
+    W, D, Hb, Hl = u(rng, 0.45, 0.65), u(rng, 0.22, 0.32), u(rng, 0.6, 0.85), u(rng, 0.22, 0.32)
+    rgba = color(rng, choice(rng, ["metal", "bright", "dark"]))
+    lid_rgba = rgba if rng.random() < 0.7 else contrast(rgba, 0.2)
+    hinge = choice(rng, ["back", "side"])
+    a = Assembly("Lighter")
+    body = a.body([
+        box((D, W, Hb), (0, 0, Hb / 2), name="body", rgba=rgba),
+        box((D * 0.6, W * 0.25, Hl * 0.6), (0, W * 0.15, Hb + Hl * 0.3), name="chimney", rgba=(0.75, 0.75, 0.77, 1.0)),
+        cylinder(0.05, 0.06, (0, -W * 0.15, Hb + 0.06), axis="y", name="flint_wheel", rgba=(0.4, 0.4, 0.42, 1.0)),
+    ])
+    upper = u(rng, 1.6, 2.6)
+    if hinge == "back":
+        lid_on_top(a, body, x0=-D / 2, x1=D / 2, W=W, z=Hb, t=Hl, rgba=lid_rgba, upper=upper)
+    else:
+        # side hinge on the +y top edge: the lid swings up and over to the +y side (axis -x)
+        a.part(body, [box((D, W, Hl), (0, -W / 2, Hl / 2), name="lid", rgba=lid_rgba)], semantic="lid", joint_type="revolute",
+               xyz=(0.0, W / 2, Hb + GAP), axis=(-1.0, 0.0, 0.0), upper=upper)
+    return a.build({"width": W, "depth": D, "body_height": Hb, "lid_height": Hl, "hinge": hinge})
+
+
+def _two_leg_tool(rng: np.random.Generator, category: str, semantic: str, *, jaw: float, grip: float, upper: tuple[float, float]) -> ObjectModel:
+    """Scissors and pliers: two legs crossing at a vertical pivot, lying flat; one leg is the body."""
+    rgba = color(rng, "metal")
+    grip_rgba = color(rng, choice(rng, ["bright", "dark", "plastic"]))
+    t = u(rng, 0.04, 0.06)
+    wj = u(rng, 0.1, 0.16)
+    ring = bool(rng.random() < 0.5) if category == "Scissors" else False
+    a = Assembly(category)
+
+    def leg(sgn: float, z: float) -> list:
+        # jaw/blade toward +y, handle toward -y, handle splayed by sgn in x
+        off = sgn * wj * 0.35
+        shapes = [
+            box((wj, jaw, t), (0, jaw / 2, z), name="blade" if semantic == "blade" else "jaw", rgba=rgba),
+            box((wj * 0.8, grip * 0.25, t), (off * 0.5, -grip * 0.125, z), name="shank", rgba=rgba),
+        ]
+        if ring or category == "Scissors":
+            rr = u(rng, 0.11, 0.16)
+            shapes.append(cylinder(rr, t, (off + sgn * rr * 0.5, -grip * 0.25 - rr, z), name="handle", rgba=grip_rgba))
+        else:
+            shapes.append(box((wj * 1.1, grip * 0.75, t * 1.3), (off, -grip * 0.25 - grip * 0.375, z), name="handle", rgba=grip_rgba))
+        return shapes
+
+    body = a.body(leg(1.0, t / 2) + [cylinder(wj * 0.35, t * 2 + GAP + 0.01, (0, 0, t + GAP / 2), name="pivot", rgba=contrast(rgba, 0.2))], semantic=semantic)
+    moving = leg(-1.0, 0.0)
+    a.part(body, moving, semantic=semantic, joint_type="revolute", xyz=(0.0, 0.0, t + GAP + t / 2 + (0.003 if not ring else 0)),
+           axis=(0.0, 0.0, 1.0), upper=u(rng, *upper))
+    return a.build({"jaw_length": jaw, "grip_length": grip, "thickness": t, "width": wj})
+
+
+@register_generator("Scissors")
+def scissors(rng: np.random.Generator) -> ObjectModel:
+    return _two_leg_tool(rng, "Scissors", "blade", jaw=u(rng, 0.7, 1.0), grip=u(rng, 0.35, 0.5), upper=(0.5, 0.9))
+
+
+@register_generator("Pliers")
+def pliers(rng: np.random.Generator) -> ObjectModel:
+    return _two_leg_tool(rng, "Pliers", "leg", jaw=u(rng, 0.3, 0.45), grip=u(rng, 0.8, 1.1), upper=(0.3, 0.55))
+
+
+@register_generator("Bottle")
+def bottle(rng: np.random.Generator) -> ObjectModel:
+    r, H = u(rng, 0.18, 0.3), u(rng, 0.8, 1.2)
+    square = bool(rng.random() < 0.3)
+    rgba = color(rng, choice(rng, ["bright", "plastic", "appliance"]))
+    cap_rgba = color(rng, choice(rng, ["bright", "dark", "plastic", "metal"]))
+    rn, hn = u(rng, 0.06, 0.1), u(rng, 0.08, 0.16)
+    hs = u(rng, 0.08, 0.15)
+    a = Assembly("Bottle")
+    shapes = [box((2 * r, 2 * r, H), (0, 0, H / 2), name="body", rgba=rgba)] if square else [cylinder(r, H, (0, 0, H / 2), name="body", rgba=rgba)]
+    shapes.append(cylinder((r + rn) / 2, hs, (0, 0, H + hs / 2), name="shoulder", rgba=rgba))
+    shapes.append(cylinder(rn, hn, (0, 0, H + hs + hn / 2), name="neck", rgba=rgba))
+    if rng.random() < 0.6:
+        shapes.append(cylinder(r + 0.003, H * 0.35, (0, 0, H * 0.45), name="label", rgba=color(rng, "plastic")) if not square else box((2 * r + 0.006, 2 * r + 0.006, H * 0.35), (0, 0, H * 0.45), name="label", rgba=color(rng, "plastic")))
+    body = a.body(shapes)
+    hc = u(rng, 0.08, 0.14)
+    rc = rn + u(rng, 0.012, 0.03)
+    z_top = H + hs + hn
+    # the cap screws over the neck: its lower 60% overlaps it (parent and child do not collide)
+    a.part(body, [cylinder(rc, hc, (0, 0, hc / 2), name="cap", rgba=cap_rgba)], semantic="cap", joint_type="prismatic",
+           xyz=(0.0, 0.0, z_top - 0.6 * hc + GAP), axis=(0.0, 0.0, 1.0), upper=round(0.6 * hc + u(rng, 0.1, 0.2), 4))
+    return a.build({"radius": r, "height": H, "square": square, "neck_radius": rn, "cap_height": hc})
+
+
+@register_generator("KitchenPot")
+def kitchen_pot(rng: np.random.Generator) -> ObjectModel:
+    r, H = u(rng, 0.35, 0.5), u(rng, 0.3, 0.5)
+    rgba = color(rng, choice(rng, ["metal", "dark", "bright"]))
+    lid_rgba = rgba if rng.random() < 0.5 else color(rng, choice(rng, ["metal", "dark"]))
+    kind = choice(rng, ["two_handles", "two_handles", "long_handle"])
+    a = Assembly("KitchenPot")
+    shapes = [cylinder(r, H, (0, 0, H / 2), name="body", rgba=rgba)]
+    hr = color(rng, choice(rng, ["dark", "metal"]))
+    if kind == "two_handles":
+        for sy in (-1, 1):
+            shapes.append(box((0.16, 0.12, 0.04), (0, sy * (r + 0.05), H * 0.85), name="pot_handle", rgba=hr))
+    else:
+        sy = choice(rng, [-1, 1])
+        hl = u(rng, 0.45, 0.7)
+        shapes.append(box((0.08, hl, 0.04), (0, sy * (r + hl / 2 - 0.02), H * 0.85), name="pot_handle", rgba=hr))
+    body = a.body(shapes)
+    tl = u(rng, 0.02, 0.035)
+    lid = [cylinder(r + 0.01, tl, (0, 0, tl / 2), name="lid", rgba=lid_rgba)]
+    if rng.random() < 0.6:
+        lid += [cylinder(0.02, 0.05, (0, 0, tl + 0.025), name="handle", rgba=hr), cylinder(0.06, 0.035, (0, 0, tl + 0.06), name="handle", rgba=hr)]
+    else:
+        lid += [box((0.03, 0.04, 0.05), (0, sy, tl + 0.025), name="handle", rgba=hr) for sy in (-0.08, 0.08)]
+        lid.append(box((0.05, 0.22, 0.03), (0, 0, tl + 0.065), name="handle", rgba=hr))
+    a.part(body, lid, semantic="lid", joint_type="prismatic", xyz=(0.0, 0.0, H + GAP), axis=(0.0, 0.0, 1.0), upper=u(rng, 0.2, 0.35))
+    return a.build({"radius": r, "height": H, "kind": kind})
+
+
+@register_generator("Kettle")
+def kettle(rng: np.random.Generator) -> ObjectModel:
+    r, H = u(rng, 0.25, 0.35), u(rng, 0.6, 0.9)
+    rgba = color(rng, choice(rng, ["metal", "appliance", "bright", "dark"]))
+    electric = bool(rng.random() < 0.6)
+    a = Assembly("Kettle")
+    z0 = 0.06 if electric else 0.0
+    shapes = [cylinder(r, H, (0, 0, z0 + H / 2), name="body", rgba=rgba)]
+    if electric:
+        shapes.append(cylinder(r + 0.03, z0, (0, 0, z0 / 2), name="base_plate", rgba=color(rng, "dark")))
+    hcol = contrast(rgba, 0.25)
+    # handle at the back (+x)
+    shapes.append(box((0.06, 0.07, H * 0.7), (r + 0.14, 0, z0 + H * 0.5), name="kettle_handle", rgba=hcol))
+    for zf in (0.2, 0.8):
+        shapes.append(box((0.16, 0.06, 0.06), (r + 0.06, 0, z0 + H * zf), name="kettle_handle", rgba=hcol))
+    if rng.random() < 0.7:  # spout toward the front-left
+        shapes.append(Shape("cylinder", (0.05, 0.35, 0.0), (-r - 0.06, 0.0, z0 + H * 0.6), (0.0, -0.7, 0.0), "spout", rgba))
+    body = a.body(shapes)
+    lr = r * u(rng, 0.6, 0.85)
+    lid_rgba = rgba if rng.random() < 0.6 else hcol
+    lid_on_top(a, body, x0=-lr, x1=lr, W=2 * lr, z=z0 + H, t=u(rng, 0.03, 0.05), rgba=lid_rgba, upper=u(rng, 1.2, 1.7),
+               shape="cylinder", handle=choice(rng, ["tab", "tab", "none"]), handle_rgba=hcol)
+    return a.build({"radius": r, "height": H, "electric": electric, "lid_radius": lr})
+
+
+@register_generator("Dispenser")
+def dispenser(rng: np.random.Generator) -> ObjectModel:
+    r, H = u(rng, 0.2, 0.3), u(rng, 0.7, 1.0)
+    square = bool(rng.random() < 0.4)
+    rgba = color(rng, choice(rng, ["bright", "plastic", "appliance"]))
+    pump_rgba = color(rng, choice(rng, ["dark", "plastic", "metal"]))
+    kind = choice(rng, ["pump", "pump", "pump", "flip_lid"])
+    a = Assembly("Dispenser")
+    shapes = [box((2 * r, 2 * r, H), (0, 0, H / 2), name="body", rgba=rgba)] if square else [cylinder(r, H, (0, 0, H / 2), name="body", rgba=rgba)]
+    rn = u(rng, 0.06, 0.09)
+    hn = u(rng, 0.05, 0.09)
+    shapes.append(cylinder(rn, hn, (0, 0, H + hn / 2), name="collar", rgba=pump_rgba))
+    body = a.body(shapes)
+    if kind == "pump":
+        stem_h, hh = u(rng, 0.1, 0.18), u(rng, 0.06, 0.09)
+        nl = u(rng, 0.18, 0.3)
+        pump = [
+            cylinder(0.025, stem_h, (0, 0, stem_h / 2), name="pump_stem", rgba=pump_rgba),
+            box((0.16, 0.14, hh), (-0.02, 0, stem_h + hh / 2), name="pump", rgba=pump_rgba),
+            box((nl, 0.05, 0.04), (-0.02 - nl / 2, 0, stem_h + hh * 0.6), name="nozzle", rgba=pump_rgba),
+        ]
+        # the pump head rests pressed (lower limit) and pulls up; see robmrag.assets.generators.base
+        a.part(body, pump, semantic="pump", joint_type="prismatic", xyz=(0.0, 0.0, H + hn + GAP), axis=(0.0, 0.0, 1.0), upper=u(rng, 0.05, 0.1))
+    else:
+        lid_on_top(a, body, x0=-rn - 0.03, x1=rn + 0.03, W=2 * rn + 0.06, z=H + hn, t=u(rng, 0.04, 0.06), rgba=pump_rgba,
+                   upper=u(rng, 1.6, 2.2), shape="cylinder", handle="tab")
+    return a.build({"radius": r, "height": H, "square": square, "kind": kind})
+
+
+@register_generator("Faucet")
+def faucet(rng: np.random.Generator) -> ObjectModel:
+    rgba = color(rng, "metal", 0.02)
+    kind = choice(rng, ["single_lever", "single_lever", "two_handles"])
+    cr, ch = u(rng, 0.06, 0.1), u(rng, 0.55, 0.85)
+    sl, zs = u(rng, 0.45, 0.7), ch * u(rng, 0.55, 0.75)
+    swivel = bool(rng.random() < 0.5)
+    a = Assembly("Faucet")
+    shapes = [
+        box((0.35, 0.3 if kind == "single_lever" else 0.9, 0.04), (0.05, 0, 0.02), name="deck_plate", rgba=contrast(rgba, 0.1)),
+        cylinder(cr, ch, (0, 0, 0.04 + ch / 2), name="body", rgba=rgba),
+    ]
+    spout = [
+        cylinder(cr + 0.012, 0.1, (0, 0, 0), name="spout", rgba=rgba),
+        box((sl, 0.07, 0.07), (-sl / 2, 0, 0), name="spout", rgba=rgba),
+        cylinder(0.04, 0.12, (-sl + 0.035, 0, -0.06), name="nozzle", rgba=rgba),
+    ]
+    if swivel:
+        body = a.body(shapes)
+        a.part(body, spout, semantic="spout", joint_type="revolute", xyz=(0.0, 0.0, 0.04 + zs), axis=(0.0, 0.0, 1.0), upper=u(rng, 0.8, 1.3))
+    else:
+        body = a.body(shapes + shifted(spout, dz=0.04 + zs))
+    lever_rgba = rgba if rng.random() < 0.7 else color(rng, choice(rng, ["dark", "bright"]))
+    if kind == "single_lever":
+        ll = u(rng, 0.25, 0.38)
+        lever = [
+            cylinder(cr * 0.9, 0.06, (0, 0, 0.03), name="lever_base", rgba=lever_rgba),
+            box((ll, 0.05, 0.035), (-ll / 2, 0, 0.075), name="lever", rgba=lever_rgba),
+        ]
+        # the lever points forward; lifting its front end is +q about +y, gravity rests it on q=0
+        a.part(body, lever, semantic="lever", joint_type="revolute", xyz=(0.0, 0.0, 0.04 + ch + GAP), axis=(0.0, 1.0, 0.0), upper=u(rng, 0.5, 0.9))
+    else:
+        hy = u(rng, 0.28, 0.38)
+        labels = horizontal_labels(2)
+        for lab, sy in zip(labels, (1.0, -1.0), strict=True):
+            hl = u(rng, 0.12, 0.18)
+            handle = [
+                cylinder(0.04, 0.12, (0, 0, 0.06), name="lever_base", rgba=lever_rgba),
+                box((hl, 0.04, 0.035), (-hl / 2 + 0.02, 0, 0.12), name="lever", rgba=lever_rgba),
+            ]
+            # the handles turn about their vertical stems (no gravity load)
+            a.part(body, handle, semantic="lever", joint_type="revolute", xyz=(0.05, sy * hy, 0.04 + GAP), axis=(0.0, 0.0, sy), upper=u(rng, 1.2, 1.6), position=lab)
+    return a.build({"kind": kind, "column_radius": cr, "column_height": ch, "spout_length": sl, "swivel": swivel})
+
+
+@register_generator("Suitcase")
+def suitcase(rng: np.random.Generator) -> ObjectModel:
+    rgba = color(rng, choice(rng, ["dark", "bright", "metal", "plastic"]))
+    kind = choice(rng, ["upright", "upright", "flat"])
+    a = Assembly("Suitcase")
+    if kind == "upright":
+        W, D, H = u(rng, 0.6, 0.85), u(rng, 0.3, 0.45), u(rng, 0.9, 1.25)
+        wr = 0.05
+        shapes = [box((D, W, H), (0, 0, 2 * wr + H / 2), name="body", rgba=rgba)]
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                shapes.append(cylinder(wr, 0.04, (sx * (D / 2 - wr), sy * (W / 2 - wr - 0.02), wr), axis="y", name="wheel", rgba=(0.1, 0.1, 0.1, 1.0)))
+        shapes += front_handle("bar", (0, 0, 2 * wr + H), along="y", length=0.25, rgba=contrast(rgba, 0.3), face="+z", size=0.03)
+        shapes.append(box((0.006, W * 0.9, 0.015), (-D / 2 - 0.003, 0, 2 * wr + H * 0.5), name="zipper", rgba=contrast(rgba, 0.2), collision=False))
+        body = a.body(shapes)
+        rl = H * u(rng, 0.6, 0.8)
+        sep = W * u(rng, 0.5, 0.7)
+        grip_rgba = contrast(rgba, 0.35)
+        th = [box((0.04, 0.04, rl), (0, sy * sep / 2, -rl / 2 + 0.04), name="handle_rod", rgba=(0.6, 0.6, 0.62, 1.0)) for sy in (-1, 1)]
+        th.append(box((0.06, sep + 0.06, 0.05), (0, 0, 0.065), name="handle", rgba=grip_rgba))
+        # the telescoping handle rests retracted (lower limit) and pulls up
+        a.part(body, th, semantic="handle", joint_type="prismatic", xyz=(D / 2 - 0.06, 0.0, 2 * wr + H + GAP), axis=(0.0, 0.0, 1.0), upper=round(rl * u(rng, 0.6, 0.85), 4))
+        params = {"kind": kind, "width": W, "depth": D, "height": H}
+    else:
+        W, D, Hb, Hl = u(rng, 0.9, 1.2), u(rng, 0.6, 0.8), u(rng, 0.14, 0.22), u(rng, 0.1, 0.16)
+        body = a.body([box((D, W, Hb), (0, 0, Hb / 2), name="body", rgba=rgba)])
+        lid = [box((D, W, Hl), (-D / 2, 0, Hl / 2), name="lid", rgba=rgba)]
+        lid += front_handle("bar", (-D, 0, Hl / 2), along="y", length=0.3, rgba=contrast(rgba, 0.3), size=0.03)
+        a.part(body, lid, semantic="lid", joint_type="revolute", xyz=(D / 2, 0.0, Hb + GAP), axis=(0.0, 1.0, 0.0), upper=u(rng, 1.6, 2.0))
+        params = {"kind": kind, "width": W, "depth": D, "base_height": Hb, "lid_height": Hl}
+    return a.build(params)
