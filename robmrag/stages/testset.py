@@ -24,7 +24,7 @@ from PIL import Image
 
 from robmrag.assets import category_names, get_category, load_library, make_instruction
 from robmrag.config import Params
-from robmrag.parallel import run_tasks
+from robmrag.parallel import WorkerPool
 from robmrag.sim.types import EpisodeSpec, Observation
 
 FIGURE_PATH = Path("reports/figures/testset_samples.png")
@@ -211,12 +211,11 @@ def run_testset(P: Params) -> TestsetResult:
         return Trial(c, t, str(root / r.path), str(r.instance_id),
                      (P.base.seed, 20, get_category(c).index, t))
 
-    with log_path.open("a") as log:
+    with log_path.open("a") as log, WorkerPool(_run_trial, P.base.workers, _init, (P,)) as pool:
         while todo := plan_round(done, cats, want, max_trials):
             tasks = [make(c, t) for c, t in todo]
-            for _, row in run_tasks(
-                _run_trial, tasks, workers=P.base.workers, initializer=_init, initargs=(P,),
-                label=f"testset trials (round of {len(tasks)})", unit="trial",
+            for _, row in pool.imap(
+                tasks, label=f"testset trials (round of {len(tasks)})", unit="trial",
                 summarize=lambda rs: f"accepted {sum(r['accepted'] for r in rs)}/{len(rs)}",
             ):
                 rgb = row.pop("rgb", None)

@@ -1,0 +1,98 @@
+"""Config coercion, progress lines, the worker pool and the test-set round planner."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+
+from robmrag.config import BaseConfig, build_section, params_from_dict
+from robmrag.errors import ConfigError
+from robmrag.parallel import WorkerPool, run_tasks
+from robmrag.progress import Progress
+from robmrag.stages.testset import plan_round
+
+
+def _square_plus_seed(x: int) -> int:
+    return x * x + 1
+
+
+def test_tuple_fields_are_coerced_and_checked() -> None:
+    P = params_from_dict({"camera": {"dist_range": [3, 4]}, "rollout": {"deltas": [0.01, 0.2]}})
+    assert P.camera.dist_range == (3.0, 4.0)
+    assert P.rollout.deltas == (0.01, 0.2)
+    with pytest.raises(ConfigError, match=r"'camera.dist_range': expected a list of 2 values"):
+        params_from_dict({"camera": {"dist_range": [1, 2, 3]}})
+    with pytest.raises(ConfigError, match=r"'camera.dist_range\[1\]': expected a number"):
+        params_from_dict({"camera": {"dist_range": [1, "x"]}})
+    with pytest.raises(ConfigError, match=r"'rollout.mode'"):
+        params_from_dict({"rollout": {"mode": "wiggle"}})
+
+
+def test_bools_are_not_numbers_and_sections_must_be_mappings() -> None:
+    with pytest.raises(ConfigError, match="an integer"):
+        build_section("base", BaseConfig, {"seed": True})
+    with pytest.raises(ConfigError, match="a mapping"):
+        build_section("base", BaseConfig, [1, 2])  # type: ignore[arg-type]
+
+
+def test_progress_line_has_count_rate_and_eta() -> None:
+    out = io.StringIO()
+    p = Progress(4, "things", interval=0.0, unit="thing", stream=out)
+    p.update(1)
+    p.update(3, extra="ok 4/4")
+    lines = out.getvalue().splitlines()
+    assert lines[0].startswith("things: 1/4 (25%)") and "thing/s" in lines[0] and "ETA" in lines[0]
+    assert lines[-1].startswith("things: 4/4 (100%)") and lines[-1].endswith("| ok 4/4")
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_worker_pool_gives_every_result_whatever_the_worker_count(workers: int) -> None:
+    got = dict(run_tasks(_square_plus_seed, range(7), workers=workers))
+    assert got == {i: i * i + 1 for i in range(7)}
+
+
+def test_worker_pool_serves_several_batches() -> None:
+    with WorkerPool(_square_plus_seed, 1) as pool:
+        a = dict(pool.imap([1, 2]))
+        b = dict(pool.imap([3]))
+    assert a == {0: 2, 1: 5} and b == {0: 10}
+
+
+def test_plan_round_continues_each_category_in_trial_order() -> None:
+    done = {("A", 0): {"accepted": True}, ("A", 1): {"accepted": False},
+            ("B", 0): {"accepted": True}, ("B", 1): {"accepted": True}}
+    todo = plan_round(done, ["A", "B", "C"], want=2, max_trials=5)
+    assert ("B", 2) not in todo  # B has its 2
+    assert todo[0] == ("A", 2) and all(t >= 2 for c, t in todo if c == "A")
+    assert [t for c, t in todo if c == "C"] == [0, 1]
+    full = {("A", t): {"accepted": False} for t in range(5)}
+    assert plan_round(full, ["A"], want=2, max_trials=5) == []
+
+
+def test_trial_log_resumes_only_with_the_same_fingerprint(tmp_path) -> None:
+    import json
+
+    from robmrag.stages.testset import _load_log
+
+    log = tmp_path / "trials.jsonl"
+    log.write_text(json.dumps({"fingerprint": "abc"}) + "\n"
+                   + json.dumps({"category": "Box", "trial": 0, "accepted": True}) + "\n"
+                   + '{"category": "Box", "tri')  # a line cut by a crash
+    assert list(_load_log(log, "abc")) == [("Box", 0)]
+    assert _load_log(log, "other") == {}
+
+
+def test_position_word_ranks_parts_of_the_same_semantic() -> None:
+    import numpy as np
+
+    from robmrag.assets.model import AssetInfo, MovablePart
+    from robmrag.stages.testset import position_word
+
+    parts = tuple(MovablePart(f"d{i}", f"j{i}", "prismatic", "drawer", 0.0, 0.3) for i in range(3))
+    asset = AssetInfo("StorageFurniture", "x", None, None, parts, "procedural", 1.5)  # type: ignore[arg-type]
+    seg = np.full((30, 10), -1, dtype=np.int32)
+    for i in range(3):
+        seg[i * 10:(i + 1) * 10 - 2, 2:8] = i + 1
+    obs = type("Obs", (), {"link_seg": seg, "link_names": ["body", "d0", "d1", "d2"]})()
+    assert [position_word(obs, asset, f"d{i}") for i in range(3)] == ["top", "middle", "bottom"]
