@@ -20,15 +20,40 @@ def _library(P, tmp: Path):
                          train_fraction=0.5), root
 
 
-def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 2, workers: int = 2,
-                  fresh: int = 4) -> dict:
-    """``robmrag bench sim``: episode costs and, per category, oracle acceptance and the naive
-    policy's success (random object pixel, direction facing the camera) at each delta.
+def _testset_items(P, n_per_category: int) -> list | None:
+    """Up to ``n_per_category`` frozen test episodes per category, if the test set exists."""
+    import json
 
-    Episodes are drawn (not accepted) from test instances, ``n_per_category`` per category, so
-    ``oracle_accept_rate`` is the acceptance rate of fresh draws and the naive policy is scored
-    on the same draws.
+    from robmrag.assets import load_asset
+    from robmrag.sim.types import EpisodeSpec
+
+    path = Path(P.base.data_dir) / "testset" / "episodes.jsonl"
+    if not path.exists():
+        return None
+    items, per = [], {}
+    for line in path.read_text().splitlines():
+        d = json.loads(line)
+        d.pop("split", None)
+        if per.get(d["category"], 0) < n_per_category:
+            per[d["category"]] = per.get(d["category"], 0) + 1
+            ep = EpisodeSpec.from_dict(d)
+            items.append((load_asset(ep.asset_dir), ep))
+    return items
+
+
+def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, workers: int = 2,
+                  fresh: int = 4) -> dict:
+    """``robmrag bench sim``: episode costs and, per category, the oracle and the naive policy
+    (random object pixel, approach along the viewing direction) at each delta.
+
+    With a frozen test set (``data/testset``), ``n_per_category`` of its episodes per category are
+    run: there ``oracle_success`` re-runs the oracle with fresh noise on solvable episodes and the
+    naive policy is scored on the same episodes, and ``testset_acceptance`` is each category's
+    acceptance rate over all the stage's trials. Without one, fresh draws from test instances
+    are run and ``oracle_accept_rate`` is their acceptance rate.
     """
+    import json
+
     from robmrag.assets import category_names, iter_assets
     from robmrag.config import load_params
     from robmrag.sim.bench import bench_sim
@@ -36,25 +61,38 @@ def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 2, wor
 
     _, P = load_params(params_file)
     with tempfile.TemporaryDirectory() as tmp:
-        index, root = _library(P, Path(tmp))
-        items = []
-        for c_i, cat in enumerate(category_names()):
-            assets = list(iter_assets(index, root, split="test", category=cat))
-            for k in range(n_per_category):
-                a = assets[k % len(assets)]
-                rng = np.random.default_rng([P.base.seed, 99, c_i, k])
-                items.append((a, sample_episode(a, rng, P.episodes, f"bench/{a.key}/{k}",
-                                                camera=P.camera)))
+        items = _testset_items(P, n_per_category)
+        source = "testset"
+        if items is None:
+            source = "fresh draws"
+            index, root = _library(P, Path(tmp))
+            items = []
+            for c_i, cat in enumerate(category_names()):
+                assets = list(iter_assets(index, root, split="test", category=cat))
+                for k in range(n_per_category):
+                    a = assets[k % len(assets)]
+                    rng = np.random.default_rng([P.base.seed, 99, c_i, k])
+                    items.append((a, sample_episode(a, rng, P.episodes, f"bench/{a.key}/{k}",
+                                                    camera=P.camera)))
         res = bench_sim(items, scene_cfg=P.scene, rollout_cfg=P.rollout, sampling_cfg=P.episodes,
                         n_workers=workers, n_fresh=fresh)
+    res["episodes_from"] = source
+    metrics = Path("reports/metrics/testset.json")
+    if source == "testset" and metrics.exists():
+        for row in json.loads(metrics.read_text())["per_category"]:
+            res["per_category"].setdefault(row["category"], {})["testset_acceptance"] = (
+                row["acceptance_rate"])
     res.pop("rows", None)
     per = res["per_category"]
     key = f"{min(P.rollout.deltas):g}"
-    acc = [v.get("oracle_accept_rate", 0.0) for v in per.values()]
+    acc_key = "testset_acceptance" if source == "testset" else "oracle_accept_rate"
+    acc = [v.get(acc_key, 0.0) for v in per.values()]
+    orc = [v.get("oracle_success", {}).get(key, 0.0) for v in per.values()]
     nai = [v.get("naive_success", {}).get(key, 0.0) for v in per.values()]
     res["summary"] = {
         "categories": len(per),
-        "mean_oracle_accept_rate": float(np.mean(acc)) if acc else 0.0,
+        f"mean_{acc_key}": float(np.mean(acc)) if acc else 0.0,
+        f"mean_oracle_success@{key}": float(np.mean(orc)) if orc else 0.0,
         f"mean_naive_success@{key}": float(np.mean(nai)) if nai else 0.0,
     }
     return res

@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     be = sub.add_parser("bench", help="benchmarks; each prints one JSON line")
     be.add_argument("what", choices=["sim"])
     be.add_argument("--params", default="params.yaml")
-    be.add_argument("--n", type=int, default=2, help="episodes per category")
+    be.add_argument("--n", type=int, default=4, help="episodes per category")
     be.add_argument("--workers", type=int, default=2)
     be.add_argument("--fresh", type=int, default=4,
                     help="episodes to time as a fresh process each (the released harness)")
