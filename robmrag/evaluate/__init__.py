@@ -1,0 +1,1 @@
+"""Running a method over the frozen test episodes, and the benchmark's metrics."""

@@ -1,0 +1,58 @@
+"""The benchmark's metrics: strict denominators, pooling rules, intervals."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+import pytest
+
+from robmrag.evaluate.metrics import per_category, pooled, summarize, wilson_interval
+
+
+def _rows() -> pd.DataFrame:
+    rows = []
+    # Safe (seen): 3/4 succeed; one crash counts as a failure.
+    for i, (s, f) in enumerate([(1, None), (1, None), (1, None), (0, "crash")]):
+        rows.append({"category": "Safe", "success@0.01": s, "failure": f, "i": i})
+    # Door (seen): 0/2, both executed.
+    rows += [{"category": "Door", "success@0.01": 0, "failure": "no_motion"}] * 2
+    # Printer (unseen in RobMRAG's split, "seen" in the released pooling): 1/1.
+    rows.append({"category": "Printer", "success@0.01": 1, "failure": None})
+    # Toilet (unseen): 0/1 unparseable.
+    rows.append({"category": "Toilet", "success@0.01": 0, "failure": "bad_action"})
+    return pd.DataFrame(rows)
+
+
+def test_wilson_interval_contains_the_rate_and_handles_zero_n() -> None:
+    lo, hi = wilson_interval(3, 4)
+    assert lo < 0.75 < hi and 0 <= lo and hi <= 1
+    assert all(math.isnan(x) for x in wilson_interval(0, 0))
+    assert wilson_interval(0, 10)[0] == 0.0
+
+
+def test_per_category_strict_counts_every_row() -> None:
+    t = per_category(_rows(), 0.01)
+    assert t.loc["Safe", "n"] == 4 and t.loc["Safe", "asr"] == pytest.approx(0.75)
+    assert t.loc["Toilet", "asr"] == 0.0
+    assert math.isnan(t.loc["Laptop", "asr"]) and t.loc["Laptop", "n"] == 0
+    assert list(t.index[:3]) == ["Safe", "Door", "Display"]  # RobMRAG order
+    loose = per_category(_rows(), 0.01, strict=False)
+    assert loose.loc["Safe", "asr"] == 1.0 and loose.loc["Toilet", "n"] == 0
+
+
+def test_pooled_sample_weighted_vs_category_averaged_and_released_pooling() -> None:
+    p = pooled(_rows(), 0.01, n_boot=200)
+    assert p["seen"]["sample_weighted"] == pytest.approx(3 / 6)
+    assert p["seen"]["category_averaged"] == pytest.approx((0.75 + 0.0) / 2)
+    assert p["unseen"]["sample_weighted"] == pytest.approx(1 / 2)
+    assert p["seen"]["sw_lo"] <= p["seen"]["sample_weighted"] <= p["seen"]["sw_hi"]
+    r = pooled(_rows(), 0.01, released_pooling=True, n_boot=50)
+    assert r["seen"]["n"] == 7 and r["unseen"]["n"] == 1
+
+
+def test_summarize_reports_failures_and_each_delta() -> None:
+    s = summarize(_rows().assign(**{"success@0.1": 0}), [0.01, 0.1], n_boot=20)
+    assert s["n_episodes"] == 8 and s["failures"]["crash"] == 1
+    assert set(s["deltas"]) == {"0.01", "0.1"}
+    assert s["deltas"]["0.1"]["pooled_strict"]["all"]["sample_weighted"] == 0.0
