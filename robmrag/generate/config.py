@@ -1,0 +1,234 @@
+"""Settings of the MLLM generator, its generic pretraining and its LoRA fine-tuning.
+
+Three frozen, validated dataclasses (the ``params.yaml`` pattern of :mod:`robmrag.config`; they
+are not wired into ``params.yaml`` yet):
+
+- :class:`GeneratorConfig`: which local checkpoint (and optional LoRA adapter) answers, on which
+  device and dtype, how long answers may be;
+- :class:`PretrainConfig`: the generic stage of the embedded model (object naming and point
+  affordance questions, never a pose);
+- :class:`FinetuneConfig`: LoRA on the language model with ``L = L_MLM + L_pose``.
+
+Invalid values raise :class:`robmrag.errors.ConfigError` naming the dotted key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from robmrag.errors import ConfigError
+
+#: LoRA targets of the language model's attention (the paper-scale default).
+ATTENTION_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj")
+#: LoRA targets for the embedded (randomly initialised) model: attention, MLP and ``lm_head``.
+#: Its frozen random output layer bounds the logits (RMS-normalised hidden states times rows of
+#: norm ~0.02 * sqrt(d)): with attention-only adapters the answer loss plateaus near 5 nats
+#: (xs, measured), with these it falls like full fine-tuning. Still only LoRA adapters train.
+EMBEDDED_LORA_TARGETS = (*ATTENTION_TARGETS, "gate_proj", "up_proj", "down_proj", "lm_head")
+#: dtypes accepted by :attr:`GeneratorConfig.dtype`.
+DTYPES = ("auto", "float32", "bfloat16", "float16")
+
+
+def _int_at_least(key: str, v: object, minimum: int) -> None:
+    if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
+        raise ConfigError(key, f"an integer >= {minimum}", got=v)
+
+
+def _number_in(key: str, v: object, lo: float, hi: float, *, lo_open: bool = False,
+               hi_open: bool = False) -> None:
+    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(float(v))
+    if ok:
+        x = float(v)  # type: ignore[arg-type]
+        ok = (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
+    if not ok:
+        lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
+        raise ConfigError(key, f"a number in {lb}{lo}, {hi}{rb}", got=v)
+
+
+def _device(key: str, v: object) -> None:
+    if not isinstance(v, str) or not (
+        v in ("auto", "cpu", "cuda") or (v.startswith("cuda:") and v[5:].isdigit())
+    ):
+        raise ConfigError(key, "'auto', 'cpu', 'cuda' or 'cuda:N'", got=v)
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """The MLLM that turns a :class:`~robmrag.generate.prompt.GenerationInput` into an answer.
+
+    Attributes:
+        checkpoint: Local folder of a Qwen2-VL / Qwen2.5-VL class checkpoint (the paper:
+            ``Qwen/Qwen2-VL-7B-Instruct``; the ablation: ``Qwen/Qwen2.5-VL-7B-Instruct``), or of
+            the embedded small model (:func:`robmrag.generate.embedded.build_embedded`). Never
+            downloaded: a missing folder is an error saying what to put there.
+        adapter: Folder of a LoRA adapter (+ ``pose_head.pt``) written by
+            :func:`robmrag.generate.train.save_finetuned`, or ``None`` for the base model.
+        max_new_tokens: Most tokens generated per answer (the released code: 256).
+        batch_size: Inputs generated together (left-padded).
+        device: ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``.
+        dtype: ``auto`` (bfloat16 on CUDA, float32 on CPU), ``float32``, ``bfloat16`` or
+            ``float16``. The pose head always runs in float32.
+        image_side: Side in pixels every image is resized to (square, a multiple of 28), or
+            ``None`` to leave the size to the checkpoint's image processor (336 x 336 inputs
+            are already a multiple of 28).
+        attn_implementation: Passed to ``from_pretrained`` (``sdpa``, ``eager``,
+            ``flash_attention_2``), or ``None`` for the transformers default.
+        point_scale: ``point_scale`` of :func:`robmrag.generate.answer.parse_answer`.
+        pick: ``pick`` of :func:`~robmrag.generate.answer.parse_answer`.
+    """
+
+    checkpoint: str = "models/Qwen2-VL-7B-Instruct"
+    adapter: str | None = None
+    max_new_tokens: int = 256
+    batch_size: int = 1
+    device: str = "auto"
+    dtype: str = "auto"
+    image_side: int | None = None
+    attn_implementation: str | None = None
+    point_scale: str = "auto"
+    pick: str = "first"
+
+    def __post_init__(self) -> None:
+        """Validate the fields."""
+        if not isinstance(self.checkpoint, str) or not self.checkpoint.strip():
+            raise ConfigError("generator.checkpoint", "a local folder path", got=self.checkpoint)
+        if self.adapter is not None and (not isinstance(self.adapter, str) or not self.adapter):
+            raise ConfigError("generator.adapter", "a folder path or null", got=self.adapter)
+        _int_at_least("generator.max_new_tokens", self.max_new_tokens, 1)
+        _int_at_least("generator.batch_size", self.batch_size, 1)
+        _device("generator.device", self.device)
+        if self.dtype not in DTYPES:
+            raise ConfigError("generator.dtype", "one of " + ", ".join(DTYPES), got=self.dtype)
+        if self.image_side is not None:
+            _int_at_least("generator.image_side", self.image_side, 28)
+            if self.image_side % 28:
+                raise ConfigError("generator.image_side",
+                                  "a multiple of 28 (patch 14 x merge 2) or null",
+                                  got=self.image_side)
+        if self.attn_implementation not in (None, "sdpa", "eager", "flash_attention_2"):
+            raise ConfigError("generator.attn_implementation",
+                              "null, 'sdpa', 'eager' or 'flash_attention_2'",
+                              got=self.attn_implementation)
+        if self.point_scale not in ("auto", "normalized", "pixels", "binned"):
+            raise ConfigError("generator.point_scale",
+                              "one of 'auto', 'normalized', 'pixels', 'binned'",
+                              got=self.point_scale)
+        if self.pick not in ("first", "last"):
+            raise ConfigError("generator.pick", "'first' or 'last'", got=self.pick)
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """The generic stage of the embedded model: it learns images and words, never poses.
+
+    Every parameter of the MLLM trains (vision tower, merger, language model); the pose head
+    does not. The loss is the token cross-entropy of the answer (and its ``<|im_end|>``).
+
+    Attributes:
+        steps: Optimiser steps.
+        batch_size: Question/answer pairs per step.
+        lr: AdamW learning rate (constant after a linear warm-up).
+        warmup_steps: Linear warm-up steps.
+        weight_decay: AdamW weight decay.
+        max_grad_norm: Gradient clipping norm (0 turns clipping off).
+        seed: Seed of the example order.
+        log_every: Keep one log row every this many steps (the last step is always kept).
+    """
+
+    steps: int = 200
+    batch_size: int = 4
+    lr: float = 1e-3
+    warmup_steps: int = 10
+    weight_decay: float = 0.0
+    max_grad_norm: float = 1.0
+    seed: int = 0
+    log_every: int = 1
+
+    def __post_init__(self) -> None:
+        """Validate the fields."""
+        _int_at_least("pretrain.steps", self.steps, 1)
+        _int_at_least("pretrain.batch_size", self.batch_size, 1)
+        _number_in("pretrain.lr", self.lr, 0.0, 1.0, lo_open=True)
+        _int_at_least("pretrain.warmup_steps", self.warmup_steps, 0)
+        _number_in("pretrain.weight_decay", self.weight_decay, 0.0, 1.0)
+        _number_in("pretrain.max_grad_norm", self.max_grad_norm, 0.0, 1e6)
+        _int_at_least("pretrain.seed", self.seed, 0)
+        _int_at_least("pretrain.log_every", self.log_every, 1)
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """LoRA fine-tuning with ``L = L_MLM + lambda1 * L_point + lambda2 * L_dir`` (paper, Sec. LoRA).
+
+    Only the LoRA adapters of the language model and the pose head train; see
+    :func:`robmrag.generate.train.finetune_lora` for the exact losses.
+
+    Attributes:
+        steps: Optimiser steps.
+        batch_size: Samples per step.
+        lr: AdamW learning rate of the adapters and the pose head.
+        warmup_steps: Linear warm-up steps.
+        weight_decay: AdamW weight decay.
+        max_grad_norm: Gradient clipping norm (0 turns clipping off).
+        lora_rank: LoRA rank r.
+        lora_alpha: LoRA alpha (scaling alpha / r).
+        lora_dropout: Dropout on the LoRA input.
+        target_modules: Module names LoRA wraps. ``q_proj, k_proj, v_proj, o_proj`` hit the
+            language model only (the Qwen2-VL vision tower names its projections
+            ``qkv``/``proj``). For the embedded model use :data:`EMBEDDED_LORA_TARGETS`.
+        lambda1: Weight of the contact-point MSE.
+        lambda2: Weight of the direction term ``2 - d_u . d_u_hat - d_f . d_f_hat``.
+        mlm_prob: Probability that a sample is a masked-number sample (its prompt also carries
+            the answer with ``n_masked`` numbers masked).
+        n_masked: Numbers masked in such a sample.
+        template_weight: Cross-entropy weight of the answer's non-number tokens (the template
+            words, brackets, ``<|im_end|>``) relative to its number characters (weight 1).
+        pose_head_hidden: Hidden width of a pose head created here (when the checkpoint has
+            none).
+        seed: Seed of the order, the masks and a new pose head.
+        log_every: Keep one log row every this many steps (the last step is always kept).
+    """
+
+    steps: int = 300
+    batch_size: int = 2
+    lr: float = 2e-4
+    warmup_steps: int = 10
+    weight_decay: float = 0.0
+    max_grad_norm: float = 1.0
+    lora_rank: int = 8
+    lora_alpha: int = 16
+    lora_dropout: float = 0.05
+    target_modules: tuple[str, ...] = ATTENTION_TARGETS
+    lambda1: float = 1.0
+    lambda2: float = 1.0
+    mlm_prob: float = 0.5
+    n_masked: int = 3
+    template_weight: float = 1.0
+    pose_head_hidden: int = 256
+    seed: int = 0
+    log_every: int = 1
+
+    def __post_init__(self) -> None:
+        """Validate the fields."""
+        _int_at_least("finetune.steps", self.steps, 1)
+        _int_at_least("finetune.batch_size", self.batch_size, 1)
+        _number_in("finetune.lr", self.lr, 0.0, 1.0, lo_open=True)
+        _int_at_least("finetune.warmup_steps", self.warmup_steps, 0)
+        _number_in("finetune.weight_decay", self.weight_decay, 0.0, 1.0)
+        _number_in("finetune.max_grad_norm", self.max_grad_norm, 0.0, 1e6)
+        _int_at_least("finetune.lora_rank", self.lora_rank, 1)
+        _int_at_least("finetune.lora_alpha", self.lora_alpha, 1)
+        _number_in("finetune.lora_dropout", self.lora_dropout, 0.0, 1.0, hi_open=True)
+        if (not isinstance(self.target_modules, tuple) or not self.target_modules
+                or not all(isinstance(t, str) and t for t in self.target_modules)):
+            raise ConfigError("finetune.target_modules", "a non-empty list of module names",
+                              got=self.target_modules)
+        _number_in("finetune.lambda1", self.lambda1, 0.0, 1e6)
+        _number_in("finetune.lambda2", self.lambda2, 0.0, 1e6)
+        _number_in("finetune.mlm_prob", self.mlm_prob, 0.0, 1.0)
+        _int_at_least("finetune.n_masked", self.n_masked, 1)
+        _number_in("finetune.template_weight", self.template_weight, 0.0, 1e6)
+        _int_at_least("finetune.pose_head_hidden", self.pose_head_hidden, 1)
+        _int_at_least("finetune.seed", self.seed, 0)
+        _int_at_least("finetune.log_every", self.log_every, 1)
