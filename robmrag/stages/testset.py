@@ -62,9 +62,15 @@ def testset_dir(P: Params) -> Path:
     return Path(P.base.data_dir) / "testset"
 
 
-def fingerprint(P: Params, index: pd.DataFrame) -> str:
-    """A hash of everything a trial's result depends on (for safe resumption)."""
+def fingerprint(P: Params, index: pd.DataFrame, root: Path | None = None) -> str:
+    """A hash of everything a trial's result depends on (for safe resumption): the seed, the
+    simulator sections, the library index and the test assets' URDF bytes."""
+    urdfs = hashlib.sha256()
+    if root is not None:
+        for rel in sorted(index[index.split == "test"].path):
+            urdfs.update((Path(root) / rel / "mobility.urdf").read_bytes())
     blob = json.dumps({
+        "urdf": urdfs.hexdigest(),
         "seed": P.base.seed,
         "sections": {s: dataclasses.asdict(getattr(P, s))
                      for s in ("scene", "camera", "episodes", "rollout")},
@@ -197,7 +203,7 @@ def run_testset(P: Params) -> TestsetResult:
     insts = {c: test[test.category == c].sort_values("instance_id") for c in cats}
     want = P.testset.episodes_per_category
     max_trials = want * P.testset.max_candidates_per_episode
-    fp = fingerprint(P, index)
+    fp = fingerprint(P, index, root)
     log_path = out / "trials.jsonl"
     done = _load_log(log_path, fp)
     if done:

@@ -100,14 +100,19 @@ def display(rng: np.random.Generator) -> ObjectModel:
     nx = 0.08
     shapes.append(box((0.05, 0.08, neck_h), (nx, 0, 0.03 + neck_h / 2), name="neck", rgba=rgba))
     body = a.body(shapes, semantic="stand")
-    # tilt hinge at the back of the screen; the screen's centre of mass lies in front of it, so
-    # gravity rests the screen on its lower limit (upright) and the tilt goes back
+    # tilt hinge at the back of the screen, low on it (like a monitor's neck bracket). The joint
+    # frame leans the screen back by ``lean``: at q = 0 (the lower limit) the screen's centre of
+    # mass lies behind the hinge, so gravity rests it leaned back on its tilt stop; +q (axis -y)
+    # tilts its top toward the viewer, through upright to a few degrees forward -- the front face
+    # pulled toward the camera tilts it up, as a person does.
     zc = 0.03 + neck_h
+    lean = u(rng, 0.3, 0.45)
     sshapes = [
-        box((ts, W, Hs), (-ts / 2 - 0.025 - GAP, 0, Hs * 0.4), name="screen_frame", rgba=rgba),
-        box((0.003, W * 0.94, Hs * 0.9), (-ts - 0.025 - GAP - 0.0015, 0, Hs * 0.4), name="screen", rgba=(0.04, 0.05, 0.08, 1.0)),
+        box((ts, W, Hs), (-ts / 2 - 0.025 - GAP, 0, Hs * 0.45), name="screen_frame", rgba=rgba),
+        box((0.003, W * 0.94, Hs * 0.9), (-ts - 0.025 - GAP - 0.0015, 0, Hs * 0.45), name="screen", rgba=(0.04, 0.05, 0.08, 1.0)),
     ]
-    a.part(body, sshapes, semantic="screen", joint_type="revolute", xyz=(nx, 0, zc), axis=(0.0, 1.0, 0.0), upper=u(rng, 0.3, 0.5))
+    a.part(body, sshapes, semantic="screen", joint_type="revolute", xyz=(nx, 0, zc), rpy=(0.0, lean, 0.0), axis=(0.0, -1.0, 0.0),
+           upper=round(lean + u(rng, 0.05, 0.15), 4))
     return a.build({"width": W, "height": Hs, "thickness": ts, "neck_height": neck_h, "round_base": round_base})
 
 
@@ -223,13 +228,15 @@ def mouse(rng: np.random.Generator) -> ObjectModel:
 
 @register_generator("USB")
 def usb(rng: np.random.Generator) -> ObjectModel:
-    kind = choice(rng, ["pull_cap", "pull_cap", "swivel"])
-    L, W, T = u(rng, 1.0, 1.4), u(rng, 0.35, 0.5), u(rng, 0.12, 0.2)
+    kind = choice(rng, ["pull_cap", "pull_cap", "pull_cap", "pull_cap", "swivel"])
+    L, W, T = u(rng, 1.0, 1.4), u(rng, 0.35, 0.5), u(rng, 0.16, 0.24)
     rgba = color(rng, choice(rng, ["bright", "dark", "metal", "plastic"]))
     cap_rgba = rgba if rng.random() < 0.5 else color(rng, choice(rng, ["bright", "dark", "metal"]))
-    toward = choice(rng, ["front", "side"])  # the connector points at the camera or sideways
+    # the connector points at the camera (-x): a cap slides off along the stick, so its end face
+    # is the one surface a pull can take it off by, and it must face the viewer
+    toward = "front"
     a = Assembly("USB")
-    Lc = L * u(rng, 0.28, 0.35)  # connector + cap length
+    Lc = L * (u(rng, 0.18, 0.24) if kind == "pull_cap" else u(rng, 0.28, 0.35))  # connector + cap length
     Lbody = L - Lc
     conn_w, conn_t = W * 0.6, T * 0.5
     if toward == "front":
@@ -251,6 +258,13 @@ def usb(rng: np.random.Generator) -> ObjectModel:
     if kind == "pull_cap":
         # a sleeve over the connector, its open end against the body; it pulls off along the stick
         cap = [along((Lc - GAP) / 2, Lc - GAP, W * 0.96, T * 0.96, "cap", cap_rgba, z=0.0)]
+        # transverse grip ribs on the cap's top (their front faces are faces a thumb, or a
+        # suction cup, pushes the cap off by)
+        n_rib = int(rng.integers(2, 4))
+        rh, rd = u(rng, 0.025, 0.035), 0.03
+        for k in range(n_rib):
+            s_rib = Lc * (0.85 - 0.55 * k / max(n_rib - 1, 1))
+            cap.append(along(s_rib, rd, W * 0.9, rh, "cap", contrast(cap_rgba, 0.12), z=T * 0.48 + rh / 2))
         j0 = d * GAP
         a.part(body, cap, semantic="cap", joint_type="prismatic", xyz=(float(j0[0]), float(j0[1]), T / 2),
                axis=tuple(float(v) for v in d), upper=round(Lc * u(rng, 1.1, 1.4), 4))
@@ -282,8 +296,11 @@ def toaster(rng: np.random.Generator) -> ObjectModel:
     ys = W * u(rng, 0.2, 0.35) * choice(rng, [1, -1])
     shapes.append(box((0.006, 0.03, slot_h), (-D / 2 - 0.003, ys, H * 0.5), name="lever_slot", rgba=(0.05, 0.05, 0.05, 1.0), collision=False))
     body = a.body(shapes)
-    lw, lh, ld = u(rng, 0.12, 0.18), u(rng, 0.05, 0.07), u(rng, 0.06, 0.1)
-    lever = [box((ld, lw, lh), (-ld / 2, 0, 0), name="slider", rgba=contrast(rgba, 0.4))]
+    # the lever handle sticks well out of the front face (a thin stem in the slot, a flat paddle
+    # in front of it), so that a finger -- or a suction cup -- reaches its top face clear of the body
+    lw, lh, ld = u(rng, 0.12, 0.18), u(rng, 0.035, 0.05), u(rng, 0.15, 0.19)
+    lever = [box((ld * 0.45, 0.028, lh * 0.8), (-ld * 0.225, 0, 0), name="slider", rgba=contrast(rgba, 0.4)),
+             box((ld * 0.55, lw, lh), (-ld * 0.725, 0, 0), name="slider", rgba=contrast(rgba, 0.4))]
     z0 = H * 0.5 - slot_h / 2 + lh / 2
     # the lever slides up its slot; it rests at the bottom of the slot (the lower limit) under gravity
     a.part(body, lever, semantic="slider", joint_type="prismatic", xyz=(-D / 2 - 0.006 - GAP, ys, z0), axis=(0.0, 0.0, 1.0),

@@ -24,19 +24,28 @@ from robmrag.assets.urdf import Shape, box, cylinder
 
 @register_generator("Lighter")
 def lighter(rng: np.random.Generator) -> ObjectModel:
+    """A flip-top (Zippo-style) lighter: the lid hinges on one narrow side of the case and swings
+    over in the plane of the wide faces. ``side``: the wide face looks at the camera, the hinge is
+    on the +y narrow side (axis along x); ``back``: the lighter is turned a quarter turn, its
+    narrow face toward the camera and the hinge on the back narrow side (axis along y)."""
     W, D, Hb, Hl = u(rng, 0.45, 0.65), u(rng, 0.22, 0.32), u(rng, 0.6, 0.85), u(rng, 0.22, 0.32)
     rgba = color(rng, choice(rng, ["metal", "bright", "dark"]))
     lid_rgba = rgba if rng.random() < 0.7 else contrast(rgba, 0.2)
     hinge = choice(rng, ["back", "side"])
     a = Assembly("Lighter")
+    # (x, y) extents of the case: the wide dimension W runs across the hinge's swing
+    ex, ey = (W, D) if hinge == "back" else (D, W)
+    wide = (1.0, 0.0) if hinge == "back" else (0.0, 1.0)
     body = a.body([
-        box((D, W, Hb), (0, 0, Hb / 2), name="body", rgba=rgba),
-        box((D * 0.6, W * 0.25, Hl * 0.6), (0, W * 0.15, Hb + Hl * 0.3), name="chimney", rgba=(0.75, 0.75, 0.77, 1.0)),
-        cylinder(0.05, 0.06, (0, -W * 0.15, Hb + 0.06), axis="y", name="flint_wheel", rgba=(0.4, 0.4, 0.42, 1.0)),
+        box((ex, ey, Hb), (0, 0, Hb / 2), name="body", rgba=rgba),
+        box((ex * 0.6 if hinge == "side" else ex * 0.25, ey * 0.25 if hinge == "side" else ey * 0.6, Hl * 0.6),
+            (-W * 0.15 * wide[0], W * 0.15 * wide[1], Hb + Hl * 0.3), name="chimney", rgba=(0.75, 0.75, 0.77, 1.0)),
+        cylinder(0.05, 0.06, (W * 0.15 * wide[0], -W * 0.15 * wide[1], Hb + 0.06), axis="y" if hinge == "side" else "x",
+                 name="flint_wheel", rgba=(0.4, 0.4, 0.42, 1.0)),
     ])
     upper = u(rng, 1.6, 2.6)
     if hinge == "back":
-        lid_on_top(a, body, x0=-D / 2, x1=D / 2, W=W, z=Hb, t=Hl, rgba=lid_rgba, upper=upper)
+        lid_on_top(a, body, x0=-W / 2, x1=W / 2, W=D, z=Hb, t=Hl, rgba=lid_rgba, upper=upper)
     else:
         # side hinge on the +y top edge: the lid swings up and over to the +y side (axis -x)
         a.part(body, [box((D, W, Hl), (0, -W / 2, Hl / 2), name="lid", rgba=lid_rgba)], semantic="lid", joint_type="revolute",
@@ -45,32 +54,47 @@ def lighter(rng: np.random.Generator) -> ObjectModel:
 
 
 def _two_leg_tool(rng: np.random.Generator, category: str, semantic: str, *, jaw: float, grip: float, upper: tuple[float, float]) -> ObjectModel:
-    """Scissors and pliers: two legs crossing at a vertical pivot, lying flat; one leg is the body."""
+    """Scissors and pliers: two legs crossing at a vertical pivot, lying flat; one leg is the body.
+
+    Each leg is one rigid piece: its jaw/blade points to +y, its handle to -y and splays to the
+    leg's side in x (``sgn``); opening turns a leg so that its handle *and* its jaw move further
+    out to their own sides, as the crossing legs of real pliers and scissors do. The moving leg
+    is the one whose longer arm (the handle of pliers, the blade of scissors) swings out toward
+    the front (-x, the camera side), so that its outer side face is a surface a pull can open.
+    Handles lie side by side on the table (grips about as thick as wide, as on real tools).
+    """
     rgba = color(rng, "metal")
     grip_rgba = color(rng, choice(rng, ["bright", "dark", "plastic"]))
-    t = u(rng, 0.04, 0.06)
-    wj = u(rng, 0.1, 0.16)
+    t = u(rng, 0.05, 0.07)
+    wj = u(rng, 0.1, 0.14)
     ring = bool(rng.random() < 0.5) if category == "Scissors" else False
+    hh = round(max(t * 1.3, wj * u(rng, 0.8, 1.0)), 4)  # grip height (pliers)
+    rr = u(rng, 0.11, 0.16)
     a = Assembly(category)
 
-    def leg(sgn: float, z: float) -> list:
-        # jaw/blade toward +y, handle toward -y, handle splayed by sgn in x
-        off = sgn * wj * 0.35
+    def leg(sgn: float, z: float, z_floor: float) -> list:
+        # jaw/blade toward +y, handle toward -y, handle splayed by sgn in x; ``z_floor`` is the
+        # table height (z = 0 of the object) in the leg's frame
+        off = sgn * wj * 0.6
+        wb = wj * 0.75 if semantic == "blade" else wj  # scissor blades are narrower than plier jaws
         shapes = [
-            box((wj, jaw, t), (0, jaw / 2, z), name="blade" if semantic == "blade" else "jaw", rgba=rgba),
+            box((wb, jaw, t), (0, jaw / 2, z), name="blade" if semantic == "blade" else "jaw", rgba=rgba),
             box((wj * 0.8, grip * 0.25, t), (off * 0.5, -grip * 0.125, z), name="shank", rgba=rgba),
         ]
         if ring or category == "Scissors":
-            rr = u(rng, 0.11, 0.16)
             shapes.append(cylinder(rr, t, (off + sgn * rr * 0.5, -grip * 0.25 - rr, z), name="handle", rgba=grip_rgba))
         else:
-            shapes.append(box((wj * 1.1, grip * 0.75, t * 1.3), (off, -grip * 0.25 - grip * 0.375, z), name="handle", rgba=grip_rgba))
+            shapes.append(box((wj * 1.1, grip * 0.75, hh), (off, -grip * 0.25 - grip * 0.375, z_floor + GAP + hh / 2), name="handle", rgba=grip_rgba))
         return shapes
 
-    body = a.body(leg(1.0, t / 2) + [cylinder(wj * 0.35, t * 2 + GAP + 0.01, (0, 0, t + GAP / 2), name="pivot", rgba=contrast(rgba, 0.2))], semantic=semantic)
-    moving = leg(-1.0, 0.0)
-    a.part(body, moving, semantic=semantic, joint_type="revolute", xyz=(0.0, 0.0, t + GAP + t / 2 + (0.003 if not ring else 0)),
-           axis=(0.0, 0.0, 1.0), upper=u(rng, *upper))
+    # the moving leg's longer arm opens toward -x: pliers move the leg whose handle is in front,
+    # scissors the leg whose blade opens to the front (its handle is the back one)
+    s_mov = -1.0 if category == "Pliers" else 1.0
+    z_j = t + GAP + t / 2 + (0.003 if not ring else 0)
+    body = a.body(leg(-s_mov, t / 2, 0.0) + [cylinder(wj * 0.35, t * 2 + GAP + 0.01, (0, 0, t + GAP / 2), name="pivot", rgba=contrast(rgba, 0.2))], semantic=semantic)
+    # +q about +z swings +y (the jaw) toward -x: the open direction of the leg with sgn = +1
+    a.part(body, leg(s_mov, 0.0, -z_j), semantic=semantic, joint_type="revolute", xyz=(0.0, 0.0, z_j),
+           axis=(0.0, 0.0, s_mov), upper=u(rng, *upper))
     return a.build({"jaw_length": jaw, "grip_length": grip, "thickness": t, "width": wj})
 
 

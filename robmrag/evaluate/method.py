@@ -1,0 +1,246 @@
+"""RobMRAG as one method: retrieve a reference, refine it, generate the pose.
+
+``RobMRAGMethod.predict(obs, episode)`` sees only what a robot would: the instruction text, the
+observation RGB and the observed instance mask (the simulator's segmentation stands in for an
+off-the-shelf instance segmenter). It never sees the target's category, part, normal or joint.
+
+Generators (``MethodSpec.generator``):
+
+- ``transfer``: the training-free transfer generator (:mod:`robmrag.generate.transfer`);
+- ``mllm``: an MLLM (the embedded small Qwen2-VL-class model, or any local Qwen2-VL checkpoint)
+  prompted with the observation, the refined reference with its pose drawn, its completion frame
+  and the reference values (:mod:`robmrag.generate.prompt`); with ``adapter`` it is the LoRA
+  fine-tuned model of the All / Local settings.
+
+2D-only references (robotic / Internet sources) have a contact pixel and an image-plane pull
+arrow but no 3D directions; they skip refinement, and their directions are lifted by a fixed
+rule: pull = normalise((-0.5, -d_col, -d_row)) in the camera frame (towards the camera and along
+the arrow), up = -pull, forward orthogonal to up in the image plane.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from robmrag.sim.types import EpisodeSpec, Observation, PoseAction
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """What to run.
+
+    Attributes:
+        name: Row label, e.g. ``robmrag-transfer``.
+        generator: ``transfer`` or ``mllm``.
+        retrieval: Overrides of the ``retrieval`` section (the ablation switches, top_n).
+        refine_k: Overrides ``refine.k`` (the K sweep); ``None`` keeps the section's value.
+        checkpoint: MLLM checkpoint folder (the embedded model or a local Qwen2-VL).
+        adapter: LoRA adapter folder (fine-tuned settings), or ``None``.
+    """
+
+    name: str
+    generator: str = "transfer"
+    retrieval: dict = field(default_factory=dict)
+    refine_k: int | None = None
+    checkpoint: str | None = None
+    adapter: str | None = None
+
+
+@dataclass
+class RefView:
+    """A KB simulation record seen as an RGB-D view (what refinement lifts)."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    object_mask: np.ndarray
+    intrinsics: np.ndarray
+    cam2world: np.ndarray
+    points_cam: np.ndarray | None = None
+    normals_cam: np.ndarray | None = None
+
+
+def lift_arrow(arrow: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame (up, forward) from a 2D-only record's image-plane pull arrow."""
+    d_row, d_col = arrow
+    pull = np.array([-0.5, -d_col, -d_row], dtype=np.float64)
+    pull /= np.linalg.norm(pull)
+    up = -pull
+    fwd = np.array([0.0, -d_row, d_col]) if abs(d_row) + abs(d_col) > 1e-6 else np.array([0, 0, 1.0])
+    fwd = fwd - (fwd @ up) * up
+    n = np.linalg.norm(fwd)
+    fwd = fwd / n if n > 1e-6 else np.array([0.0, 0.0, 1.0])
+    return up, fwd
+
+
+def _foreground(img: np.ndarray, level: int = 245) -> np.ndarray:
+    return np.any(img < level, axis=-1)
+
+
+class RobMRAGMethod:
+    """Retrieval -> refinement -> generation, built once per worker process.
+
+    Args:
+        P: The validated :class:`robmrag.config.Params`.
+        spec: What to run.
+        kb: A loaded :class:`robmrag.kb.KnowledgeBase` (default ``<data_dir>/kb``).
+    """
+
+    def __init__(self, P: Any, spec: MethodSpec, kb: Any = None) -> None:
+        import dataclasses
+        from pathlib import Path
+
+        import robmrag.kb
+        from robmrag.retrieval import Retriever
+
+        self.P, self.spec = P, spec
+        self.kb = kb if kb is not None else robmrag.kb.load(Path(P.base.data_dir) / "kb")
+        rcfg = dataclasses.replace(P.retrieval, **spec.retrieval) if spec.retrieval else P.retrieval
+        self.retriever = Retriever(self.kb, P.encoders, rcfg)
+        self.k = P.refine.k if spec.refine_k is None else spec.refine_k
+        self.offsets = P.refine.active_offsets(self.k) if self.k <= len(P.refine.offsets) else None
+        if self.offsets is None:
+            raise ValueError(f"refine_k={self.k} but only {len(P.refine.offsets)} offsets listed")
+        self._dense = None
+        if spec.generator == "transfer":
+            from robmrag.generate.transfer import TransferGenerator
+
+            self.generator: Any = TransferGenerator(self._dense_encoder())
+        elif spec.generator == "mllm":
+            from robmrag.generate.mllm import MLLMGenerator, load_mllm
+
+            if not spec.checkpoint:
+                raise ValueError(f"method {spec.name}: the mllm generator needs a checkpoint")
+            bundle = load_mllm(spec.checkpoint, adapter=spec.adapter, device="auto")
+            self.generator = MLLMGenerator(bundle)
+        else:
+            raise ValueError(f"method {spec.name}: unknown generator {spec.generator!r}; "
+                             "expected 'transfer' or 'mllm'")
+
+    # ----------------------------------------------------------------------------- backends
+    def _dense_encoder(self) -> Any:
+        if self._dense is None:
+            enc = self.retriever.encoders.get("dense")
+            if enc is None:
+                from robmrag.encoders import build_from_config
+
+                enc = build_from_config("dense", self.P.encoders.as_dict()["dense"])
+            self._dense = enc
+        return self._dense
+
+    def backends(self) -> dict[str, str]:
+        """Every backend this method uses, for reports."""
+        out = {f"encoder_{k}": e.describe() for k, e in self.retriever.encoders.items()}
+        out["generator"] = (self.generator.describe() if hasattr(self.generator, "describe")
+                            else f"MLLM {self.spec.checkpoint}"
+                            + (f" + LoRA {self.spec.adapter}" if self.spec.adapter else ""))
+        out["reconstruction"] = "RGB-D Gaussian lifting (stand-in for TRELLIS)"
+        out["renderer"] = f"gsplat ({self.P.refine.backend})"
+        return out
+
+    # ----------------------------------------------------------------------------- pieces
+    def _ref_view(self, rec: Any) -> RefView:
+        depth = self.kb.depth(rec)
+        return RefView(rgb=self.kb.image(rec, "obs"), depth=depth,
+                       object_mask=self.kb.image(rec, "mask"),
+                       intrinsics=np.asarray(rec.intrinsics, dtype=np.float64),
+                       cam2world=np.asarray(rec.cam2world, dtype=np.float64))
+
+    def _imd_fn(self, query: Any):  # type: ignore[no-untyped-def]
+        from robmrag.encoders import mask_to_grid
+        from robmrag.retrieval.imd import instance_matching_distance, masked_cells
+
+        r = self.retriever
+
+        def imd(img: np.ndarray, _target: Any) -> float:
+            from PIL import Image
+
+            size = r.feature_size
+            sq = img if img.shape[:2] == (size, size) else np.asarray(
+                Image.fromarray(img).resize((size, size), Image.BILINEAR))
+            feats = self._dense_encoder().features([sq])[0]
+            fg = _foreground(sq)
+            grid = mask_to_grid(fg, tuple(feats.shape[1:])) if fg.any() else None
+            return float(instance_matching_distance(query.cells, masked_cells(feats, grid)))
+
+        return imd
+
+    def predict(self, obs: Observation, episode: EpisodeSpec) -> tuple[PoseAction | None, dict]:
+        """The method's pose for one observation, and what it did (for the evaluation row)."""
+        from robmrag.refine.align import draw_pose, refine_reference
+
+        info: dict[str, Any] = {"method": self.spec.name}
+        t0 = time.perf_counter()
+        q = self.retriever.query(episode.instruction, obs.rgb, obs.object_mask)
+        res = self.retriever.retrieve(episode.instruction, obs.rgb, obs.object_mask, query=q)
+        tr = res.trace
+        info.update(priority=tr.priority, reference_id=tr.reference_id,
+                    reference_source=tr.reference_source, needs_refinement=res.needs_refinement,
+                    retrieval_decision=tr.decision, retrieval_ms=tr.timings_ms.get("total"))
+        ref = res.reference
+        info["reference_category"] = None if ref is None else ref.category
+        t1 = time.perf_counter()
+        ref_img = ref_px = up = fwd = None
+        suc = None
+        if ref is not None:
+            ref_px = (float(ref.contact_px[0]), float(ref.contact_px[1]))
+            ref_img = self.kb.image(ref, "obs")
+            if "suc" in ref.images:
+                suc = self.kb.image(ref, "suc")
+            if ref.has_3d:
+                up, fwd = np.asarray(ref.up_cam), np.asarray(ref.forward_cam)
+            else:
+                up, fwd = lift_arrow(ref.arrow)
+                info["directions"] = "lifted from the 2D arrow (2D-only reference)"
+            info["refined_view"] = -1
+            if ref.has_3d and res.needs_refinement and self.offsets:
+                view = self._ref_view(ref)
+                centre = np.zeros(3) if self.P.refine.centre == "origin" else None
+                rr = refine_reference(view, ref_px, up, fwd, q, self._imd_fn(q), self.offsets,
+                                      centre=centre, backend=self.P.refine.backend)
+                info.update(refined_view=rr.chosen, imd_original=rr.imd_original,
+                            imd_best=min([rr.imd_original, *rr.imds]) if rr.imds else None,
+                            refine_ms=rr.timings.get("total", 0.0) * 1000.0)
+                ref_img, ref_px, up, fwd = rr.image, rr.contact_px, np.asarray(rr.up_cam), \
+                    np.asarray(rr.fwd_cam)
+            elif ref.has_3d and res.needs_refinement:
+                info["refine_note"] = "K = 0: no refinement"
+        t2 = time.perf_counter()
+        action: PoseAction | None = None
+        if self.spec.generator == "transfer":
+            if ref is None:
+                info["error"] = "no reference: the transfer generator has nothing to transfer"
+            else:
+                tres = self.generator.generate(obs.rgb, obs.object_mask, ref_img, ref_px,
+                                               tuple(up), tuple(fwd))
+                action = tres.action
+                info["match_similarity"] = tres.similarity
+                if tres.error:
+                    info["error"] = tres.error
+        else:
+            from robmrag.generate.prompt import GenerationInput
+
+            drawn = None
+            if ref is not None:
+                drawn = draw_pose(ref_img, ref_px, up, fwd, obs.intrinsics)
+            h, w = obs.rgb.shape[:2]
+            inp = GenerationInput(
+                observation=obs.rgb, instruction=episode.instruction, reference_image=drawn,
+                completion_image=suc if ref is not None else None,
+                reference_contact=None if ref is None else (ref_px[0] / h, ref_px[1] / w),
+                reference_up=None if up is None else tuple(map(float, up)),
+                reference_forward=None if fwd is None else tuple(map(float, fwd)))
+            g = self.generator.generate(inp)
+            info["answer"] = g.text
+            info["parse_ok"] = g.parse.ok
+            if g.parse.ok:
+                action = g.parse.action
+            else:
+                info["error"] = f"unparseable answer: {g.parse.error}"
+        info["generate_ms"] = (time.perf_counter() - t2) * 1000.0
+        info["refine_total_ms"] = (t2 - t1) * 1000.0
+        info["predict_ms"] = (time.perf_counter() - t0) * 1000.0
+        return action, info

@@ -1,0 +1,195 @@
+"""Run a method over test episodes: one row per episode, written as it finishes, resumable.
+
+Rows go to ``<out>/rows.jsonl`` behind a header line holding a fingerprint of everything the
+results depend on (params sections, the method, the test set, the KB index); a re-run with the
+same fingerprint skips the episodes already there, so a killed evaluation resumes and nothing is
+lost or duplicated. Episodes run on long-lived workers (one simulator and one method each); a
+row depends only on its episode, so results are the same whatever the worker count.
+
+Row fields: ``episode_id, category, split, instance_id, instruction, method, setting``; what the
+method did (retrieval priority, reference, refinement, answer, errors; see
+:meth:`robmrag.evaluate.method.RobMRAGMethod.predict`); the predicted pose (``pred_row, pred_col,
+pred_up, pred_fwd``); ``local_ok`` (the predicted contact lies on the episode's target movable
+part where its affordance is >= ``episodes.aff_threshold``: the Local setting's filter); the
+outcome (``success@<delta>`` per delta, ``failure``, ``attached``, ``dq``, ``dq_rel``,
+``direction_dot``, ``contact_disp``) and ``wall_s``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from robmrag.evaluate.method import MethodSpec
+from robmrag.parallel import WorkerPool
+from robmrag.sim.types import EpisodeSpec
+
+_WORLD: Any = None
+_METHOD: Any = None
+_P: Any = None
+
+
+def _init(P: Any, spec: MethodSpec) -> None:
+    global _WORLD, _METHOD, _P
+    from robmrag.evaluate.method import RobMRAGMethod
+    from robmrag.sim.world import SimWorld
+
+    _P = P
+    _WORLD = SimWorld(P.scene, gripper_scale=P.rollout.gripper_scale)
+    _METHOD = RobMRAGMethod(P, spec)
+
+
+def local_ok(world: Any, obs: Any, episode: EpisodeSpec, px: tuple[float, float],
+             threshold: float) -> bool:
+    """Whether ``px`` lies on the episode's target part where its affordance is >= threshold."""
+    from robmrag.sim.affordance import affordance_map
+
+    r, c = int(round(px[0])), int(round(px[1]))
+    h, w = obs.link_seg.shape
+    if not (0 <= r < h and 0 <= c < w) or episode.target_link not in obs.link_names:
+        return False
+    if obs.link_seg[r, c] != obs.link_names.index(episode.target_link):
+        return False
+    aff = affordance_map(obs, [world.part_geometry(li) for li in sorted(world.movable)])
+    return bool(aff[r, c] >= threshold)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def _run_episode(task: dict) -> dict:
+    from robmrag.assets import load_asset
+    from robmrag.sim.rollout import rollout
+
+    P, world, method = _P, _WORLD, _METHOD
+    ep = EpisodeSpec.from_dict({k: v for k, v in task["episode"].items() if k != "split"})
+    row: dict[str, Any] = {"episode_id": ep.episode_id, "category": ep.category,
+                           "split": task["episode"].get("split"), "instance_id": ep.instance_id,
+                           "instruction": ep.instruction, "setting": task["setting"]}
+    t0 = time.perf_counter()
+    info: dict[str, Any] = {}
+
+    def policy(obs: Any) -> Any:
+        action, inf = method.predict(obs, ep)
+        info.update(inf)
+        if action is not None:
+            info["local_ok"] = local_ok(world, obs, ep, action.contact_px,
+                                        P.episodes.aff_threshold)
+        return action
+
+    try:
+        asset = load_asset(ep.asset_dir)
+        res = rollout(world, asset, ep, policy, dataclasses.replace(P.rollout, render_final=False))
+    except Exception as e:  # noqa: BLE001 -- an episode that crashes is a failure row
+        row.update(info, failure="crash", error=f"{type(e).__name__}: {e}", local_ok=False,
+                   wall_s=time.perf_counter() - t0)
+        for d in P.rollout.deltas:
+            row[f"success@{d:g}"] = False
+        return row
+    o = res.outcome
+    row.update(info)
+    row.setdefault("local_ok", False)
+    if res.action is not None:
+        a = res.action
+        row.update(pred_row=a.contact_px[0], pred_col=a.contact_px[1], pred_up=list(a.up_cam),
+                   pred_fwd=list(a.forward_cam))
+    for d in P.rollout.deltas:
+        row[f"success@{d:g}"] = bool(o.success.get(f"{d:g}", False))
+    row.update(failure=o.failure, attached=o.attached, contact_link=o.contact_link, dq=o.dq,
+               dq_rel=o.dq_rel, direction_dot=o.direction_dot, contact_disp=o.contact_disp,
+               wall_s=time.perf_counter() - t0)
+    if o.failure == "crash":
+        row["error"] = o.extra.get("error")
+    return row
+
+
+def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "") -> str:
+    """Hash of what an evaluation's rows depend on."""
+    kb_index = Path(P.base.data_dir) / "kb" / "index.parquet"
+    blob = json.dumps({
+        "spec": dataclasses.asdict(spec),
+        "sections": {s: dataclasses.asdict(getattr(P, s)) for s in
+                     ("scene", "camera", "episodes", "rollout", "retrieval", "refine", "encoders")},
+        "episodes": [e["episode_id"] for e in episodes],
+        "kb": hashlib.sha256(kb_index.read_bytes()).hexdigest() if kb_index.exists() else None,
+        "extra": extra,
+    }, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _read_rows(path: Path, fp: str) -> dict[str, dict]:
+    if not path.exists():
+        return {}
+    lines = path.read_text().splitlines()
+    if not lines:
+        return {}
+    try:
+        head = json.loads(lines[0])
+    except json.JSONDecodeError:
+        return {}
+    if head.get("fingerprint") != fp:
+        return {}
+    done = {}
+    for line in lines[1:]:
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:  # cut by a crash: that episode is redone
+            continue
+        done[r["episode_id"]] = r
+    return done
+
+
+def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path,
+             setting: str, workers: int | None = None, extra_fingerprint: str = ""
+             ) -> pd.DataFrame:
+    """Evaluate ``spec`` on ``episodes`` (dicts as in ``data/testset/episodes.jsonl``).
+
+    Returns:
+        One row per episode, in the order of ``episodes``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "rows.jsonl"
+    fp = fingerprint(P, spec, episodes, extra_fingerprint)
+    done = _read_rows(path, fp)
+    if done:
+        print(f"evaluate[{setting}/{spec.name}]: resuming, {len(done)}/{len(episodes)} "
+              f"episodes already in {path}")
+        # rewrite without cut lines so the file stays clean
+        path.write_text(json.dumps({"fingerprint": fp}) + "\n"
+                        + "".join(json.dumps(r, default=_json_default) + "\n"
+                                  for r in done.values()))
+    else:
+        path.write_text(json.dumps({"fingerprint": fp}) + "\n")
+    todo = [{"episode": e, "setting": setting} for e in episodes if e["episode_id"] not in done]
+    key = f"success@{min(P.rollout.deltas):g}"
+    if todo:
+        n_workers = min(workers or P.base.workers, len(todo))
+        with path.open("a") as f, WorkerPool(_run_episode, n_workers, _init, (P, spec)) as pool:
+            for _, row in pool.imap(
+                todo, label=f"evaluate {setting}/{spec.name}", unit="episode",
+                summarize=lambda rs: f"{key} {sum(r[key] for r in rs)}/{len(rs)}",
+            ):
+                f.write(json.dumps(row, default=_json_default) + "\n")
+                f.flush()
+                done[row["episode_id"]] = row
+    return pd.DataFrame([done[e["episode_id"]] for e in episodes])
+
+
+def load_episodes(data_dir: str | Path = "data", split: str | None = None) -> list[dict]:
+    """The frozen test episodes as dicts (``split`` filters seen/unseen)."""
+    path = Path(data_dir) / "testset" / "episodes.jsonl"
+    eps = [json.loads(line) for line in path.read_text().splitlines()]
+    return [e for e in eps if split is None or e.get("split") == split]
