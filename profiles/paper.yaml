@@ -67,3 +67,79 @@ rollout:
 
 # The frozen test episodes.
 testset: {episodes_per_category: 70, max_candidates_per_episode: 6}
+
+# Encoders of retrieval (registry names of robmrag.encoders + settings); the kb stage stores
+# their features of every KB record. Field docs: robmrag/kb/config.py.
+encoders:
+  text: {name: minilm, device: auto}
+  image: {name: efficientnet-lite0, device: auto}
+  dense: {name: efficientnet-lite0, device: auto}
+
+# The multi-source knowledge base: simulated pulls on train instances of seen categories, plus
+# embedded robotic / Internet STAND-INS (2D-only, other style, ext- instances) and optional
+# real external cases (external_dir). Field docs: robmrag/kb/config.py.
+kb:
+  sim_records_per_category: 1000
+  sim_categories: []
+  max_candidates_per_record: 4
+  standin_records_per_category: 100
+  standin_instances_per_category: 10
+  robotic_standin_categories: [Laptop, StorageFurniture, Safe, Kettle, Scissors, WashingMachine]
+  internet_standin_categories: [Toilet, Faucet, Oven, Table, Refrigerator, Microwave]
+  standin_min_arrow_ratio: 0.15
+  external_dir: null
+  external_source: internet
+  depth_dtype: float16
+  dense_dtype: float16
+  feature_size: 336
+  feature_batch: 16
+  browser_per_source: 6
+
+# Hierarchical multimodal retrieval: BM25 over sim object names -> dense text (MiniLM) -> cross-source
+# below tau_den; visual top-n; Instance Matching Distance (tau_imd in this project's units, mean NN
+# L2 of unit dense features). Field docs: robmrag/retrieval/config.py.
+retrieval:
+  enabled: true
+  use_text: true
+  use_dense_fallback: true
+  use_cross_source: true
+  use_cosine: true
+  use_imd: true
+  top_n: 5
+  imd_top_k: 5
+  tau_den: 0.7
+  tau_imd: 0.598
+  imd_reduce: mean
+  imd_mask_fraction: 0.5
+  foreground: border
+  foreground_threshold: 40.0
+  sim_sources: [sim]
+  external_sources: [robotic, internet, robotic-standin, internet-standin]
+  dense_field: instruction
+  dense_top_groups: 1
+  visual_field: ctc
+  bm25_k1: 1.5
+  bm25_b: 0.75
+  bm25_epsilon: 0.25
+  trace_max_candidates: 50
+
+# 3D-aware pose refinement: K rotated views of the lifted reference (k = 0: off).
+refine:
+  k: 6
+  offsets:
+  - [-0.3, 0.0]
+  - [0.3, 0.0]
+  - [0.0, -0.3]
+  - [0.0, 0.3]
+  - [-0.6, 0.0]
+  - [0.6, 0.0]
+  - [-0.15, 0.0]
+  - [0.15, 0.0]
+  - [0.0, -0.15]
+  - [0.0, 0.15]
+  stride: 2
+  backend: auto
+  centre: origin
+
+# Table 1's settings (zero_shot, all, local).
+evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 1000, workers: null}

@@ -99,6 +99,10 @@ class TestsetConfig:
 
 
 def _section_types() -> dict[str, type]:
+    from robmrag.kb.config import EncodersConfig, KBConfig
+    from robmrag.evaluate.config import EvaluateConfig
+    from robmrag.refine.config import RefineConfig
+    from robmrag.retrieval.config import RetrievalConfig
     from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig, RolloutConfig, SceneConfig
 
     return {
@@ -109,6 +113,11 @@ def _section_types() -> dict[str, type]:
         "episodes": EpisodeSamplingConfig,
         "rollout": RolloutConfig,
         "testset": TestsetConfig,
+        "encoders": EncodersConfig,
+        "kb": KBConfig,
+        "retrieval": RetrievalConfig,
+        "refine": RefineConfig,
+        "evaluate": EvaluateConfig,
     }
 
 
@@ -118,6 +127,8 @@ SIM_SECTIONS = ["scene", "camera", "episodes", "rollout"]
 STAGE_SECTIONS: dict[str, list[str]] = {
     "assets": ["base", "assets", *SIM_SECTIONS],
     "testset": ["base", "assets", *SIM_SECTIONS, "testset"],
+    "kb": ["base", "assets", *SIM_SECTIONS, "encoders", "kb"],
+    "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "evaluate"],
 }
 
 
@@ -132,6 +143,11 @@ class Params:
     episodes: Any
     rollout: Any
     testset: TestsetConfig
+    encoders: Any
+    kb: Any
+    retrieval: Any
+    refine: Any
+    evaluate: Any
 
 
 def _coerce(value: Any, tp: Any, key: str, file: str | None) -> Any:

@@ -107,6 +107,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out-dir", type=Path, default=Path("reports/executed"))
     ap.add_argument("--quiet", action="store_true", help="do not stream cell output")
     args = ap.parse_args(argv)
+    if not args.quiet:  # papermill streams cell output through its logger at INFO
+        import logging
+
+        handler = logging.StreamHandler(sys.stdout)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        pm_log = logging.getLogger("papermill")
+        pm_log.addHandler(handler)
+        pm_log.setLevel(logging.INFO)
+        pm_log.propagate = False
     out = run_stage(args.stage, args.params, _parse_item(args.item) or None, args.out_dir,
                     log_output=not args.quiet)
     print(f"robmrag.nb: wrote {out}")

@@ -172,7 +172,9 @@ class RobMRAGMethod:
         """The method's pose for one observation, and what it did (for the evaluation row)."""
         from robmrag.refine.align import draw_pose, refine_reference
 
-        info: dict[str, Any] = {"method": self.spec.name}
+        if not hasattr(self, "_backends"):
+            self._backends = self.backends()
+        info: dict[str, Any] = {"method": self.spec.name, "backends": self._backends}
         t0 = time.perf_counter()
         q = self.retriever.query(episode.instruction, obs.rgb, obs.object_mask)
         res = self.retriever.retrieve(episode.instruction, obs.rgb, obs.object_mask, query=q)

@@ -20,3 +20,17 @@ def run_testset(P: Any) -> Any:
     from robmrag.stages.testset import run_testset as f
 
     return f(P)
+
+
+def run_kb(P: Any) -> Any:
+    """The ``kb`` stage; see :func:`robmrag.stages.kb.run_kb`."""
+    from robmrag.stages.kb import run_kb as f
+
+    return f(P)
+
+
+def run_evaluate(P: Any, setting: str) -> Any:
+    """The ``evaluate@<setting>`` stage; see :func:`robmrag.stages.evaluate.run_evaluate`."""
+    from robmrag.stages.evaluate import run_evaluate as f
+
+    return f(P, setting)

@@ -36,6 +36,7 @@ def test_every_stage_runs_its_notebook_and_tracks_its_sections() -> None:
     stages = _dvc()["stages"]
     for name, stage in stages.items():
         base = name.split("@")[0]
+        stage = stage.get("do", stage)  # foreach / matrix stages
         assert base in STAGE_SECTIONS, f"dvc stage {name} has no STAGE_SECTIONS entry"
         cmd = stage["cmd"] if isinstance(stage["cmd"], str) else " ".join(stage["cmd"])
         assert re.search(rf"robmrag\.nb {base}\b", cmd), cmd

@@ -1,0 +1,103 @@
+"""The ``evaluate@<setting>`` stages: Table 1's zero-shot, All and Local settings.
+
+- ``zero_shot``: RobMRAG with no task training (the ``evaluate.zero_shot_generator``);
+- ``all``: after LoRA fine-tuning, every test episode;
+- ``local``: the ``all`` rows whose predicted contact lies on the episode's target movable part
+  where its affordance is >= ``episodes.aff_threshold`` (``local_ok``, see
+  :mod:`robmrag.evaluate.runner`); computed from ``all``'s rows, no new rollouts.
+
+Each writes ``data/evaluate/<setting>/rows.jsonl`` (one row per episode, resumable),
+``reports/metrics/evaluate_<setting>.json`` and ``reports/tables/evaluate_<setting>.md``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from robmrag.evaluate.config import SETTINGS
+from robmrag.evaluate.method import MethodSpec
+from robmrag.evaluate.metrics import per_category, pooled, summarize
+from robmrag.evaluate.runner import evaluate, load_episodes
+
+
+@dataclass
+class EvaluateResult:
+    """What the stage produced.
+
+    Attributes:
+        rows: One row per episode.
+        table: Per-category ASR at the smallest delta.
+        pooled: Seen / unseen / all pooled ASR at the smallest delta.
+        metrics_path: The metrics JSON.
+    """
+
+    rows: pd.DataFrame
+    table: pd.DataFrame
+    pooled: pd.DataFrame
+    metrics_path: Path
+
+
+def method_for(P: Any, setting: str) -> MethodSpec:
+    """The method a setting evaluates."""
+    data = Path(P.base.data_dir)
+    if setting == "zero_shot":
+        gen = P.evaluate.zero_shot_generator
+        ckpt = P.evaluate.checkpoint or str(data / "pretrain" / "model") if gen == "mllm" else None
+        return MethodSpec(name=f"robmrag-{gen}", generator=gen, checkpoint=ckpt)
+    if setting in ("all", "local"):
+        adapter = data / "finetune" / "adapter"
+        if not adapter.exists():
+            raise FileNotFoundError(f"evaluate@{setting}: no fine-tuned adapter at {adapter}; "
+                                    "run the finetune stage first (dvc repro finetune)")
+        ckpt = P.evaluate.checkpoint or str(data / "pretrain" / "model")
+        return MethodSpec(name="robmrag-mllm-lora", generator="mllm", checkpoint=ckpt,
+                          adapter=str(adapter))
+    raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
+
+
+def run_evaluate(P: Any, setting: str) -> EvaluateResult:
+    """Run one setting and write its rows, metrics and table."""
+    data = Path(P.base.data_dir)
+    out = data / "evaluate" / setting
+    if setting == "local":
+        src = data / "evaluate" / "all" / "rows.jsonl"
+        lines = src.read_text().splitlines()[1:]
+        rows = pd.DataFrame([json.loads(x) for x in lines])
+        rows = rows[rows.local_ok.fillna(False).astype(bool)].assign(setting="local")
+        out.mkdir(parents=True, exist_ok=True)
+        rows.to_json(out / "rows.jsonl", orient="records", lines=True)
+        spec = method_for(P, "all")
+    else:
+        spec = method_for(P, setting)
+        rows = evaluate(P, spec, load_episodes(data), out, setting, workers=P.evaluate.workers)
+    deltas = P.rollout.deltas
+    metrics = summarize(rows, deltas, n_boot=P.evaluate.n_boot) if len(rows) else {
+        "n_episodes": 0}
+    metrics.update(setting=setting, method=spec.name, profile=P.base.profile,
+                   backends=_backends(rows))
+    mpath = Path("reports/metrics") / f"evaluate_{setting}.json"
+    mpath.parent.mkdir(parents=True, exist_ok=True)
+    mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
+    d0 = min(deltas)
+    table = per_category(rows, d0) if len(rows) else pd.DataFrame()
+    pool = pd.DataFrame(pooled(rows, d0, n_boot=P.evaluate.n_boot)).T if len(rows) else (
+        pd.DataFrame())
+    tpath = Path("reports/tables") / f"evaluate_{setting}.md"
+    tpath.parent.mkdir(parents=True, exist_ok=True)
+    tpath.write_text(
+        f"# evaluate@{setting}: {spec.name} ({P.base.profile} profile, {len(rows)} episodes, "
+        f"success at delta {d0:g}, strict denominator)\n\n"
+        + (table.to_markdown(floatfmt=".3f") if len(table) else "(no rows)") + "\n\n"
+        + (pool.to_markdown(floatfmt=".3f") if len(pool) else "") + "\n")
+    return EvaluateResult(rows=rows, table=table, pooled=pool, metrics_path=mpath)
+
+
+def _backends(rows: pd.DataFrame) -> dict:
+    if "backends" in rows and len(rows):
+        return rows.backends.iloc[0]
+    return {}
