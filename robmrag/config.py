@@ -99,8 +99,8 @@ class TestsetConfig:
 
 
 def _section_types() -> dict[str, type]:
-    from robmrag.kb.config import EncodersConfig, KBConfig
     from robmrag.evaluate.config import EvaluateConfig
+    from robmrag.kb.config import EncodersConfig, KBConfig
     from robmrag.refine.config import RefineConfig
     from robmrag.retrieval.config import RetrievalConfig
     from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig, RolloutConfig, SceneConfig
