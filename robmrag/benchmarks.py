@@ -96,3 +96,29 @@ def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, wor
         f"mean_naive_success@{key}": float(np.mean(nai)) if nai else 0.0,
     }
     return res
+
+
+def bench_refine_cli(threads: int = 1) -> dict:
+    """``robmrag bench refine``: CPU cost of 3D-aware refinement on a synthetic cabinet.
+
+    Per image size and lifting stride: reconstruction (RGB-D -> Gaussians), one rendered view and
+    a full K = 6 refinement (7 renders + IMD), in ms; target <= 2 s per query at the small
+    profile's resolution (336x336, stride 2). The CUDA figure comes from
+    ``python -m robmrag.refine.bench --compare`` on a GPU machine.
+    """
+    import contextlib
+    import sys
+
+    from robmrag.refine.bench import benchmark_cpu
+
+    with contextlib.redirect_stdout(sys.stderr):
+        rows = benchmark_cpu(threads=threads)
+    out = {"threads": threads, "backend": "cpu", "rows": [
+        {"side": r["side"], "stride": r["stride"], "n_gaussians": r["n_gaussians"],
+         "reconstruct_ms": round(r["reconstruct_s"] * 1e3, 2),
+         "render_view_ms": round(r["render_s"] * 1e3, 2),
+         "refine_k6_ms": round(r["refine_s"] * 1e3, 1)} for r in rows]}
+    small = [r for r in out["rows"] if r["side"] == 336 and r["stride"] == 2]
+    if small:
+        out["targets"] = {"refine_k6_le_2s_at_336_stride2": small[0]["refine_k6_ms"] <= 2000}
+    return out

@@ -1,7 +1,7 @@
 """The ``robmrag`` command line.
 
 - ``robmrag stage STAGE``: run one pipeline stage's notebook (what ``dvc repro`` calls).
-- ``robmrag bench sim``: simulator costs and the benchmark's difficulty, one JSON line.
+- ``robmrag bench [sim|retrieval|refine]``: one JSON line per bench (all three by default).
 - ``robmrag categories``: the 30 categories and their split.
 """
 
@@ -26,14 +26,22 @@ def _cmd_categories(_: argparse.Namespace) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
-    if args.what == "sim":
-        from robmrag.benchmarks import bench_sim_cli
+    whats = ["sim", "retrieval", "refine"] if args.what == "all" else [args.what]
+    for what in whats:
+        if what == "sim":
+            from robmrag.benchmarks import bench_sim_cli
 
-        result = bench_sim_cli(params_file=args.params, n_per_category=args.n,
-                               workers=args.workers, fresh=args.fresh)
-    else:
-        raise SystemExit(f"robmrag bench: unknown bench {args.what!r}; expected: sim")
-    print(json.dumps(result, sort_keys=True))
+            result = bench_sim_cli(params_file=args.params, n_per_category=args.n,
+                                   workers=args.workers, fresh=args.fresh)
+        elif what == "retrieval":
+            from robmrag.retrieval.bench import bench_retrieval_cli
+
+            result = bench_retrieval_cli(params_file=args.params)
+        else:
+            from robmrag.benchmarks import bench_refine_cli
+
+            result = bench_refine_cli()
+        print(json.dumps({"bench": what, **result}, sort_keys=True, default=str), flush=True)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -47,7 +55,7 @@ def main(argv: list[str] | None = None) -> None:
     ca = sub.add_parser("categories", help="list the 30 categories")
     ca.set_defaults(func=_cmd_categories)
     be = sub.add_parser("bench", help="benchmarks; each prints one JSON line")
-    be.add_argument("what", choices=["sim"])
+    be.add_argument("what", nargs="?", default="all", choices=["all", "sim", "retrieval", "refine"])
     be.add_argument("--params", default="params.yaml")
     be.add_argument("--n", type=int, default=4, help="episodes per category")
     be.add_argument("--workers", type=int, default=2)
