@@ -1,0 +1,153 @@
+"""The kb stage end to end on a tiny library of three categories; the leakage check.
+
+One module-scoped build (one renderer start-up): two seen categories for the simulation source,
+stand-ins of a seen and an unseen category, then the checks; a planted test instance (a library
+test instance whose content equals a stand-in's) must fail the stage loudly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytestmark = pytest.mark.sim
+
+
+def _params(data_dir: str) -> object:
+    from robmrag.config import load_params, params_from_dict
+
+    raw, _ = load_params(Path(__file__).resolve().parents[2] / "profiles" / "tiny.yaml")
+    raw["base"].update(workers=1, data_dir=data_dir)
+    raw["kb"].update(sim_categories=["StorageFurniture", "Microwave"], sim_records_per_category=1,
+                     standin_records_per_category=1, standin_instances_per_category=1,
+                     robotic_standin_categories=["Microwave"],
+                     internet_standin_categories=["Toilet"], browser_per_source=2)
+    return params_from_dict(raw)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory):
+    from robmrag.assets import build_library
+    from robmrag.stages.kb import run_kb
+
+    proj = tmp_path_factory.mktemp("kbproj")
+    cwd = os.getcwd()
+    os.chdir(proj)
+    try:
+        build_library("data/assets", {"StorageFurniture": 3, "Microwave": 3, "Toilet": 2}, seed=0)
+        P = _params("data")
+        result = run_kb(P)
+    finally:
+        os.chdir(cwd)
+    return proj, P, result
+
+
+def test_tiny_kb_end_to_end(built) -> None:
+    import robmrag.kb as K
+
+    proj, P, result = built
+    kb = K.load(proj / "data" / "kb")
+    assert kb.sources() == ["sim", "robotic-standin", "internet-standin"]
+    sims = kb.filter(source="sim")
+    assert sorted(sims.df.category) == ["Microwave", "StorageFurniture"]
+    lib = pd.read_csv(proj / "data/assets/index.csv", dtype=str)
+    train = set(lib[lib.split == "train"].instance_id + "@" + lib[lib.split == "train"].category)
+    for r in sims:
+        assert r.has_3d and f"{r.instance_id}@{r.category}" in train
+        assert r.gripper_px is not None and r.gripper_px > 50  # the gripper is in F_ctc
+        obs, ctc, suc = (kb.image(r, k) for k in ("obs", "ctc", "suc"))
+        assert (obs != ctc).any() and (obs != suc).any()
+        mask = kb.image(r, "mask")
+        assert mask[r.contact_px]  # the contact is on the object
+        d = kb.depth(r)
+        assert d[r.contact_px] > 0
+        assert abs(float(np.dot(r.up_cam, r.forward_cam))) < 1e-5
+        assert r.dq is not None and r.dq > 0 and r.direction_dot > 0.5
+        assert r.episode.target_link == r.link_name and r.instruction
+    for r in kb.filter(standin=True):
+        assert r.instance_id.startswith("ext-") and not r.has_3d and r.intrinsics is None
+        assert "depth" not in r.images and "mask" not in r.images
+        assert "STAND-IN" in (r.origin or "")
+        obs = kb.image(r, "obs")
+        assert (obs[:8, :8] < 250).any()  # a non-white background
+    assert {"Toilet"} <= set(kb.filter(standin=True).df.category)
+    # features: aligned with the index, encoder names recorded
+    info = kb.features_info
+    assert info["encoders"]["text"]["settings"]["name"] == "minilm"
+    n = len(kb)
+    assert kb.features("text_instruction").shape[0] == n
+    assert kb.features("dense_obs").shape[:2] == (n, info["arrays"]["dense_obs"]["shape"][1])
+    sub = kb.filter(source="internet-standin")
+    assert np.allclose(sub.features("image_obs"), kb.features("image_obs")[sub.rows])
+    kb.check_encoders(P.encoders)
+    m = json.loads((proj / "reports/metrics/kb.json").read_text())
+    assert m["leakage"]["ok"] and m["records"] == n and m["records_per_source"]["sim"] == 2
+    assert (proj / "reports/figures/kb_browser.png").stat().st_size > 10_000
+
+
+def test_leakage_check_catches_planted_keys_and_contents(built) -> None:
+    import robmrag.kb as K
+    from robmrag.assets import load_library
+    from robmrag.kb.leakage import LeakageError, assert_no_leakage, check_leakage
+
+    proj, _, _ = built
+    lib_root = proj / "data" / "assets"
+    lib = load_library(lib_root)
+    kb = K.load(proj / "data" / "kb")
+    cwd = os.getcwd()
+    os.chdir(proj)
+    try:
+        assert check_leakage(kb, lib, lib_root).ok
+        df = kb.df.copy()
+        test_row = lib[(lib.split == "test") & (lib.category == "StorageFurniture")].iloc[0]
+        i = int(np.flatnonzero((df.source == "sim") & (df.category == "StorageFurniture"))[0])
+        df.loc[i, "instance_id"] = test_row.instance_id  # a test instance by key
+        rep = check_leakage(df, lib, lib_root)
+        assert not rep.ok and any("is a test instance" in o for o in rep.offenders)
+        # a stand-in whose asset folder is a copy of a test instance (another id, same content)
+        df = kb.df.copy()
+        j = int(np.flatnonzero(df.source == "internet-standin")[0])
+        planted = Path("data/kb/standin_assets/planted/ext-i9999")
+        shutil.copytree(lib_root / test_row.path, planted)
+        df.loc[j, "asset_dir"] = str(planted)
+        df.loc[j, "asset_hash"] = None
+        with pytest.raises(LeakageError, match=r"asset folder content .* equals that of test "
+                                               r"instance StorageFurniture/"):
+            assert_no_leakage(df, lib, lib_root)
+    finally:
+        os.chdir(cwd)
+
+
+def test_stage_fails_loudly_on_a_planted_test_instance(built, tmp_path: Path) -> None:
+    """Plant a library TEST instance with the content of a stand-in; rerunning the stage
+    (trials resumed from the log) must fail in its leakage check."""
+    from robmrag.kb.leakage import LeakageError
+    from robmrag.stages.kb import run_kb
+
+    proj, P, _ = built
+    copy = tmp_path / "proj"
+    shutil.copytree(proj, copy)
+    src = copy / "data/kb/standin_assets/internet-standin/Toilet/ext-i0000"
+    dst = copy / "data/assets/Toilet/pg0099"
+    shutil.copytree(src, dst)
+    idx = copy / "data/assets/index.csv"
+    lib = pd.read_csv(idx, dtype=str, keep_default_na=False)
+    extra = lib[lib.category == "Toilet"].iloc[[0]].assign(instance_id="pg0099",
+                                                           path="Toilet/pg0099")
+    pd.concat([lib, extra]).to_csv(idx, index=False, lineterminator="\n")
+    cwd = os.getcwd()
+    os.chdir(copy)
+    try:
+        with pytest.raises(LeakageError, match=r"(?s)LEAKAGE.*internet-standin/Toilet/ext-i0000.*"
+                                               r"Toilet/pg0099"):
+            run_kb(P)
+        m = json.loads(Path("reports/metrics/kb.json").read_text())
+        assert m["leakage"]["ok"] is False and m["build"]["trials_run_this_time"] == 0
+    finally:
+        os.chdir(cwd)
