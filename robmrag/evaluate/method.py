@@ -168,6 +168,32 @@ class RobMRAGMethod:
 
         return imd
 
+    def refinement_example(self, obs: Observation, episode: EpisodeSpec, out_path: Any) -> Any:
+        """Retrieve for ``episode`` and refine the reference even below tau_IMD; draw the figure.
+
+        Returns:
+            The figure path, or ``None`` when the reference has no depth (2D-only) or no offsets.
+        """
+        from pathlib import Path
+
+        from robmrag.refine.align import refine_reference
+        from robmrag.refine.figures import plot_refinement
+
+        q = self.retriever.query(episode.instruction, obs.rgb, obs.object_mask)
+        res = self.retriever.retrieve(episode.instruction, obs.rgb, obs.object_mask, query=q)
+        ref = res.reference
+        if ref is None or not ref.has_3d or not self.offsets:
+            return None
+        view = self._ref_view(ref)
+        pose = ((float(ref.contact_px[0]), float(ref.contact_px[1])), np.asarray(ref.up_cam),
+                np.asarray(ref.forward_cam))
+        centre = np.zeros(3) if self.P.refine.centre == "origin" else None
+        rr = refine_reference(view, *pose, q, self._imd_fn(q), self.offsets, centre=centre,
+                              backend=self.P.refine.backend)
+        return plot_refinement(view.rgb, pose, rr, obs.rgb, view.intrinsics, Path(out_path),
+                               title=f"{episode.instruction!r}: reference {ref.record_id}, "
+                                     f"K={len(self.offsets)}, chosen k={rr.chosen + 1 if rr.chosen >= 0 else 'original'}")
+
     def predict(self, obs: Observation, episode: EpisodeSpec) -> tuple[PoseAction | None, dict]:
         """The method's pose for one observation, and what it did (for the evaluation row)."""
         from robmrag.refine.align import draw_pose, refine_reference

@@ -79,7 +79,10 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
     metrics = summarize(rows, deltas, n_boot=P.evaluate.n_boot) if len(rows) else {
         "n_episodes": 0}
     metrics.update(setting=setting, method=spec.name, profile=P.base.profile,
-                   backends=_backends(rows))
+                   backends=_backends(rows), retrieval=retrieval_summary(rows),
+                   refinement=refinement_summary(rows))
+    if setting == "zero_shot" and len(rows):
+        refinement_figure(P, spec, rows)
     mpath = Path("reports/metrics") / f"evaluate_{setting}.json"
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
@@ -95,6 +98,60 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
         + (table.to_markdown(floatfmt=".3f") if len(table) else "(no rows)") + "\n\n"
         + (pool.to_markdown(floatfmt=".3f") if len(pool) else "") + "\n")
     return EvaluateResult(rows=rows, table=table, pooled=pool, metrics_path=mpath)
+
+
+def retrieval_summary(rows: pd.DataFrame) -> dict:
+    """How often each retrieval priority fired, per split (0 = no reference)."""
+    if "priority" not in rows:
+        return {}
+    out = {}
+    for split, sub in rows.groupby("split"):
+        out[str(split)] = {str(int(k)): int(v) for k, v in
+                           sub.priority.fillna(0).value_counts().sort_index().items()}
+    if "reference_category" in rows:
+        seen = rows[rows.split == "seen"]
+        out["seen_reference_same_category"] = float((seen.reference_category == seen.category)
+                                                    .mean()) if len(seen) else None
+    return out
+
+
+def refinement_summary(rows: pd.DataFrame) -> dict:
+    """How often refinement ran and changed the chosen view, and the mean IMD before / after."""
+    if "refined_view" not in rows:
+        return {}
+    ran = rows[rows.get("imd_original").notna()] if "imd_original" in rows else rows.iloc[:0]
+    return {
+        "episodes": int(len(rows)),
+        "needs_refinement": int(rows.needs_refinement.fillna(False).astype(bool).sum()),
+        "refined": int(len(ran)),
+        "changed_view": int((ran.refined_view >= 0).sum()) if len(ran) else 0,
+        "mean_imd_before": float(ran.imd_original.mean()) if len(ran) else None,
+        "mean_imd_after": float(ran.imd_best.mean()) if len(ran) else None,
+        "mean_refine_ms": float(ran.refine_ms.mean()) if len(ran) else None,
+    }
+
+
+def refinement_figure(P: Any, spec: MethodSpec, rows: pd.DataFrame,
+                      out: Path = Path("reports/figures/refinement_example.png")) -> Path | None:
+    """The qualitative refinement figure for the first episode whose reference has depth."""
+    from robmrag.assets import load_asset
+    from robmrag.evaluate.method import RobMRAGMethod
+    from robmrag.sim.types import EpisodeSpec
+    from robmrag.sim.world import SimWorld
+
+    cand = rows[rows.reference_source == "sim"] if "reference_source" in rows else rows.iloc[:0]
+    if "needs_refinement" in cand:
+        cand = cand.sort_values("needs_refinement", ascending=False, kind="stable")
+    if not len(cand):
+        return None
+    eps = {e["episode_id"]: e for e in load_episodes(P.base.data_dir)}
+    d = dict(eps[cand.iloc[0].episode_id])
+    d.pop("split", None)
+    ep = EpisodeSpec.from_dict(d)
+    world = SimWorld(P.scene, gripper_scale=P.rollout.gripper_scale)
+    obs = world.reset(load_asset(ep.asset_dir), ep)
+    method = RobMRAGMethod(P, spec if spec.generator == "transfer" else MethodSpec("refine-fig"))
+    return method.refinement_example(obs, ep, out)
 
 
 def _backends(rows: pd.DataFrame) -> dict:
