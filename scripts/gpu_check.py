@@ -7,7 +7,8 @@ Usage (on the GPU machine, from the repository root, with gsplat importable)::
 1. gsplat's CUDA rasterizer against the project's CPU path (robmrag.refine.render) on the same
    scenes: max / mean absolute differences and per-render times;
 2. a K = 6 refinement of the synthetic cabinet at 336x336 (stride 2) on CUDA vs CPU;
-3. the embedded MLLM's LoRA fine-tuning step on CUDA (when transformers and peft import).
+3. the embedded MLLM's LoRA fine-tuning step (bench_finetune builds the model on the CPU: this
+   measures the GPU host's CPU, not CUDA, until the builder takes a device).
 """
 
 from __future__ import annotations
