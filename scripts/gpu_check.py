@@ -2,13 +2,12 @@
 
 Usage (on the GPU machine, from the repository root, with gsplat importable)::
 
-    python scripts/gpu_check.py OUT.json
+    python scripts/gpu_check.py OUT.json [compare,refine,finetune]
 
 1. gsplat's CUDA rasterizer against the project's CPU path (robmrag.refine.render) on the same
    scenes: max / mean absolute differences and per-render times;
 2. a K = 6 refinement of the synthetic cabinet at 336x336 (stride 2) on CUDA vs CPU;
-3. the embedded MLLM's LoRA fine-tuning step (bench_finetune builds the model on the CPU: this
-   measures the GPU host's CPU, not CUDA, until the builder takes a device).
+3. the embedded MLLM's LoRA fine-tuning step on CUDA and on the host's CPU (sizes s and m).
 """
 
 from __future__ import annotations
@@ -86,11 +85,19 @@ def main(out_path: str) -> None:
     def finetune():  # type: ignore[no-untyped-def]
         from robmrag.generate.train import bench_finetune
 
-        return {size: bench_finetune(16, size, 6) for size in ("s", "m")}
+        out = {}
+        for size in ("s", "m"):
+            for dev in ("cuda", "cpu"):
+                out[f"{size}_{dev}"] = bench_finetune(16, size, 8, batch_size=4, device=dev)
+        return out
 
-    step("gsplat_cuda_vs_cpu", compare)
-    step("refine_k6_336", refine)
-    step("finetune_cuda", finetune)
+    steps = sys.argv[2].split(",") if len(sys.argv) > 2 else ["compare", "refine", "finetune"]
+    if "compare" in steps:
+        step("gsplat_cuda_vs_cpu", compare)
+    if "refine" in steps:
+        step("refine_k6_336", refine)
+    if "finetune" in steps:
+        step("finetune", finetune)
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ import csv
 import math
 import resource
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -449,9 +449,13 @@ def write_log_csv(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
 # ---------------------------------------------------------------------------------------------
 
 
+#: Called after every optimiser step with the step index and that step's log row.
+StepCallback = Callable[[int, dict[str, Any]], None]
+
+
 def pretrain(bundle: MLLMBundle, dataset: Sequence[QAExample | Mapping[str, Any]],
-             cfg: PretrainConfig | None = None, log_csv: str | Path | None = None
-             ) -> list[dict[str, Any]]:
+             cfg: PretrainConfig | None = None, log_csv: str | Path | None = None,
+             on_step: StepCallback | None = None) -> list[dict[str, Any]]:
     """Train every MLLM weight on generic questions (naming, point affordance); never a pose.
 
     The loss is the mean token cross-entropy of the answer and its ``<|im_end|>``. The pose head
@@ -462,6 +466,7 @@ def pretrain(bundle: MLLMBundle, dataset: Sequence[QAExample | Mapping[str, Any]
         dataset: :class:`QAExample` items (checked by :func:`assert_no_pose_targets`).
         cfg: Settings.
         log_csv: Where to write the log as CSV (optional).
+        on_step: Called after every step with ``(step, row)`` (progress lines), optional.
 
     Returns:
         Log rows: ``step, loss, loss_lm, lr, seconds, n_naming, n_affordance``.
@@ -501,14 +506,17 @@ def pretrain(bundle: MLLMBundle, dataset: Sequence[QAExample | Mapping[str, Any]
                 torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
             opt.step()
             sched.step()
+            row = {
+                "step": step, "loss": loss.item(), "loss_lm": loss.item(),
+                "lr": float(opt.param_groups[0]["lr"]),
+                "seconds": time.perf_counter() - t0,
+                "n_naming": sum(q.kind == "naming" for q in items),
+                "n_affordance": sum(q.kind == "affordance" for q in items),
+            }
             if step % cfg.log_every == 0 or step == cfg.steps - 1:
-                rows.append({
-                    "step": step, "loss": loss.item(), "loss_lm": loss.item(),
-                    "lr": float(opt.param_groups[0]["lr"]),
-                    "seconds": time.perf_counter() - t0,
-                    "n_naming": sum(q.kind == "naming" for q in items),
-                    "n_affordance": sum(q.kind == "affordance" for q in items),
-                })
+                rows.append(row)
+            if on_step is not None:
+                on_step(step, row)
     finally:
         model.eval()
     bundle.meta = {**bundle.meta, "pretrain": {**asdict(cfg), "n_examples": len(data),
@@ -558,8 +566,8 @@ def add_lora(bundle: MLLMBundle, cfg: FinetuneConfig) -> None:
 
 
 def finetune_lora(bundle: MLLMBundle, dataset: Sequence[PoseExample | Mapping[str, Any]],
-                  cfg: FinetuneConfig | None = None, log_csv: str | Path | None = None
-                  ) -> list[dict[str, Any]]:
+                  cfg: FinetuneConfig | None = None, log_csv: str | Path | None = None,
+                  on_step: StepCallback | None = None) -> list[dict[str, Any]]:
     """LoRA fine-tuning with ``L = L_MLM + lambda1 * L_point + lambda2 * L_dir``.
 
     See the module docstring for the exact losses. ``bundle.model`` becomes a ``PeftModel``
@@ -572,6 +580,7 @@ def finetune_lora(bundle: MLLMBundle, dataset: Sequence[PoseExample | Mapping[st
         dataset: :class:`PoseExample` items.
         cfg: Settings.
         log_csv: Where to write the log as CSV (optional).
+        on_step: Called after every step with ``(step, row)`` (progress lines), optional.
 
     Returns:
         Log rows: ``step, loss, loss_mlm, loss_pose, loss_point, loss_dir, n_mlm, lr,
@@ -647,14 +656,17 @@ def finetune_lora(bundle: MLLMBundle, dataset: Sequence[PoseExample | Mapping[st
                 torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
             opt.step()
             sched.step()
+            row = {
+                "step": step, "loss": loss.item(), "loss_mlm": loss_mlm.item(),
+                "loss_pose": loss_pose.item(), "loss_point": loss_point.item(),
+                "loss_dir": loss_dir.item(), "n_mlm": int(sum(is_mlm)),
+                "lr": float(opt.param_groups[0]["lr"]),
+                "seconds": time.perf_counter() - t0,
+            }
             if step % cfg.log_every == 0 or step == cfg.steps - 1:
-                rows.append({
-                    "step": step, "loss": loss.item(), "loss_mlm": loss_mlm.item(),
-                    "loss_pose": loss_pose.item(), "loss_point": loss_point.item(),
-                    "loss_dir": loss_dir.item(), "n_mlm": int(sum(is_mlm)),
-                    "lr": float(opt.param_groups[0]["lr"]),
-                    "seconds": time.perf_counter() - t0,
-                })
+                rows.append(row)
+            if on_step is not None:
+                on_step(step, row)
     finally:
         model.eval()
         head.eval()
@@ -700,7 +712,8 @@ def _peak_rss_mib() -> float:
 
 def bench_finetune(n_samples: int = 16, size: str = "xs", steps: int = 6, batch_size: int = 2,
                    image_side: int = 112, with_completion: bool = False, seed: int = 0,
-                   target_modules: Sequence[str] | None = None) -> dict[str, Any]:
+                   target_modules: Sequence[str] | None = None,
+                   device: str = "cpu") -> dict[str, Any]:
     """Time LoRA fine-tuning of the embedded model on synthetic samples (for the note).
 
     The first step (allocation, warm-up) is excluded from the per-sample time. Peak RSS is the
@@ -716,6 +729,7 @@ def bench_finetune(n_samples: int = 16, size: str = "xs", steps: int = 6, batch_
         seed: Seed.
         target_modules: LoRA targets (default
             :data:`~robmrag.generate.config.EMBEDDED_LORA_TARGETS`).
+        device: Where to train (``cpu``, ``cuda``; the model is moved there after building).
 
     Returns:
         JSON-ready numbers: parameters (all / trainable), tokens per sample, seconds per sample
@@ -730,6 +744,9 @@ def bench_finetune(n_samples: int = 16, size: str = "xs", steps: int = 6, batch_
     t0 = time.perf_counter()
     bundle = build_embedded(None, size=size, image_side=image_side,
                             corpus_texts=default_corpus(n_prompts=60, seed=seed), seed=seed)
+    bundle.model.to(device)
+    if device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats()
     t_build = time.perf_counter() - t0
     data = synthetic_pose_examples(n_samples, image_side, seed, with_completion)
     enc = encode_with_answer(bundle, *build_prompt(data[0].input),
@@ -760,6 +777,9 @@ def bench_finetune(n_samples: int = 16, size: str = "xs", steps: int = 6, batch_
         "peak_rss_mib_before": rss0,
         "peak_rss_mib": _peak_rss_mib(),
         "torch_threads": torch.get_num_threads(),
+        "device": str(bundle.device),
+        "cuda_peak_mib": (torch.cuda.max_memory_allocated() / 2**20
+                          if str(bundle.device).startswith("cuda") else None),
         "target_modules": list(cfg.target_modules),
         "final_loss": rows[-1]["loss"],
         "finite": all(math.isfinite(r["loss"]) for r in rows),
