@@ -85,15 +85,75 @@ stages:
       - reports/metrics/kb.json:
           cache: false
 
+  pretrain:
+    cmd: python -m robmrag.nb pretrain
+    deps:
+      - notebooks/33_pretrain.py
+      - data/kb
+      - data/assets/index.csv
+      - data/testset/episodes.jsonl
+      - robmrag/generate
+      - robmrag/stages/pretrain.py
+      - robmrag/kb
+      - robmrag/progress.py
+      - robmrag/config.py
+    params:
+      - base
+      - generator
+      - pretrain
+    outs:
+      - data/pretrain
+      - reports/figures/pretrain_loss.png:
+          cache: false
+    metrics:
+      - reports/metrics/pretrain.json:
+          cache: false
+
+  finetune:
+    cmd: python -m robmrag.nb finetune
+    deps:
+      - notebooks/36_finetune.py
+      - data/kb
+      - data/pretrain
+      - data/assets/index.csv
+      - data/testset/episodes.jsonl
+      - robmrag/generate
+      - robmrag/stages/finetune.py
+      - robmrag/stages/pretrain.py
+      - robmrag/kb
+      - robmrag/retrieval
+      - robmrag/refine
+      - robmrag/encoders
+      - robmrag/progress.py
+      - robmrag/config.py
+    params:
+      - base
+      - retrieval
+      - generator
+      - finetune
+    outs:
+      - data/finetune
+      - reports/figures/finetune_losses.png:
+          cache: false
+    metrics:
+      - reports/metrics/finetune.json:
+          cache: false
+
+  # One stage per Table 1 setting, each with its own extra dependency: zero_shot the KB (with
+  # evaluate.zero_shot_generator: mllm it also reads data/pretrain: run `dvc repro pretrain`
+  # first), all the fine-tuned adapter, local the rows of all (no new rollouts).
   evaluate:
     foreach:
-      - zero_shot
+      zero_shot: {dep: data/kb}
+      all: {dep: data/finetune}
+      local: {dep: data/evaluate/all}
     do:
-      cmd: python -m robmrag.nb evaluate --item setting=${item}
+      cmd: python -m robmrag.nb evaluate --item setting=${key}
       deps:
         - notebooks/40_evaluate.py
         - data/testset
         - data/kb
+        - ${item.dep}
         - robmrag/evaluate
         - robmrag/stages/evaluate.py
         - robmrag/retrieval
@@ -112,12 +172,114 @@ stages:
         - encoders
         - retrieval
         - refine
+        - generator
         - evaluate
       outs:
-        - data/evaluate/${item}:
+        - data/evaluate/${key}:
             persist: true
-        - reports/tables/evaluate_${item}.md:
+        - reports/tables/evaluate_${key}.md:
             cache: false
       metrics:
-        - reports/metrics/evaluate_${item}.json:
+        - reports/metrics/evaluate_${key}.json:
             cache: false
+
+  # Table 2's rows and the top-n / K sweeps: one stage per ablate.items entry (<group>-<value>,
+  # see robmrag/evaluate/ablate_config.py), each on a fixed, seeded subset of the test episodes.
+  # The MLLM items (components-no_retrieval, backbones-mllm / mllm_lora) read data/pretrain and
+  # data/finetune, so every item depends on them; a transfer item re-run by a new model resumes
+  # from its rows (their fingerprint does not include the model) in seconds.
+  ablate:
+    foreach: ${ablate.items}
+    do:
+      cmd: python -m robmrag.nb ablate --item name=${item}
+      deps:
+        - notebooks/50_ablate.py
+        - data/testset
+        - data/kb
+        - data/pretrain
+        - data/finetune
+        - robmrag/evaluate
+        - robmrag/stages/ablate.py
+        - robmrag/retrieval
+        - robmrag/refine
+        - robmrag/generate
+        - robmrag/encoders
+        - robmrag/sim
+        - robmrag/data/categories.yaml
+        - robmrag/parallel.py
+        - robmrag/config.py
+      params:
+        - base
+        - scene
+        - camera
+        - episodes
+        - rollout
+        - encoders
+        - retrieval
+        - refine
+        - generator
+        - evaluate
+        - ablate
+      outs:
+        - data/ablate/${item}:
+            persist: true
+      metrics:
+        - reports/metrics/ablate_${item}.json:
+            cache: false
+
+  # The paper's tables and figures from the rows of every evaluate and ablate stage (data files
+  # only), rendered to reports/report.html.
+  report:
+    cmd: python -m robmrag.nb report --html reports/report.html
+    deps:
+      - notebooks/90_report.py
+      - data/evaluate/zero_shot
+      - data/evaluate/all
+      - data/evaluate/local
+      - data/ablate
+      - data/testset/episodes.jsonl
+      - robmrag/report
+      - robmrag/stages/report.py
+      - robmrag/evaluate
+      - robmrag/assets/categories.py
+      - robmrag/data/categories.yaml
+      - robmrag/data/paper_results.yaml
+      - robmrag/nb.py
+      - robmrag/config.py
+      - reports/figures/assets_gallery.png
+      - reports/figures/testset_samples.png
+      - reports/figures/kb_browser.png
+      - reports/figures/pretrain_loss.png
+      - reports/figures/finetune_losses.png
+    params:
+      - base
+      - ablate
+      - report
+    outs:
+      - reports/tables/table1.md:
+          cache: false
+      - reports/tables/table1.tex:
+          cache: false
+      - reports/tables/table1.csv:
+          cache: false
+      - reports/tables/table1_averages.csv:
+          cache: false
+      - reports/tables/table2.md:
+          cache: false
+      - reports/tables/table2.tex:
+          cache: false
+      - reports/tables/table2.csv:
+          cache: false
+      - reports/tables/sweeps.md:
+          cache: false
+      - reports/tables/sweeps.tex:
+          cache: false
+      - reports/tables/sweeps.csv:
+          cache: false
+      - reports/figures/ablation_topn_k.png:
+          cache: false
+      - reports/report.html:
+          cache: false
+    metrics:
+      - reports/metrics/report.json:
+          cache: false

@@ -26,6 +26,7 @@ rollout: dict = {}  # help: params.yaml 'rollout' section
 encoders: dict = {}  # help: params.yaml 'encoders' section
 retrieval: dict = {}  # help: params.yaml 'retrieval' section
 refine: dict = {}  # help: params.yaml 'refine' section
+generator: dict = {}  # help: params.yaml 'generator' section
 evaluate: dict = {}  # help: params.yaml 'evaluate' section
 item: dict = {"setting": "zero_shot"}  # help: the foreach item: {setting: zero_shot|all|local}
 params_file: str = "params.yaml"  # help: the file the sections came from
@@ -36,7 +37,7 @@ from robmrag.stages import run_evaluate
 
 P = config.from_sections(base=base, scene=scene, camera=camera, episodes=episodes,
                          rollout=rollout, encoders=encoders, retrieval=retrieval, refine=refine,
-                         evaluate=evaluate)
+                         generator=generator, evaluate=evaluate)
 result = run_evaluate(P, item["setting"])
 
 # %% [markdown]

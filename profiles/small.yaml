@@ -5,7 +5,7 @@
 base: {profile: small, seed: 0, workers: 2, data_dir: data}
 
 # Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder.
-assets: {source: procedural, partnet_root: null, instances_per_category: 10, train_fraction: 0.8}
+assets: {source: procedural, partnet_root: null, instances_per_category: 10, train_fraction: 0.8, categories: []}
 
 # Physics and lights of an episode (released protocol values).
 scene: {timestep: 0.002, gravity: -9.81, solver_position_iterations: 20, solver_velocity_iterations: 1,
@@ -141,5 +141,93 @@ refine:
   backend: auto
   centre: origin
 
-# Table 1's settings (zero_shot, all, local).
+# The MLLM generator (decoding) of the mllm settings. checkpoint null: the embedded model that the
+# pretrain stage builds (<data_dir>/pretrain/model); a local Qwen2-VL-class folder instead makes the
+# pretrain stage skip. adapter null: the finetune stage's (<data_dir>/finetune/adapter).
+# Field docs: robmrag/generate/config.py.
+generator:
+  checkpoint: null
+  adapter: null
+  max_new_tokens: 128
+  batch_size: 1
+  device: cpu
+  dtype: float32
+  image_side: null
+  attn_implementation: null
+  point_scale: auto
+  pick: first
+
+# Generic pretraining of the embedded model on the KB's train sim records: object naming and point
+# affordance questions, never a pose (data rules: robmrag/generate/datasets.py). Small: the xs model;
+# pretrain + finetune take about 10 minutes on 2 CPU cores.
+pretrain:
+  model_size: xs
+  image_side: 112
+  vocab_size: 2048
+  corpus_prompts: 200
+  naming_per_record: 1
+  affordance_pos: 2
+  affordance_neg: 2
+  pos_radius: 0.02
+  pos_depth_tol: 0.03
+  neg_min_dist: 0.2
+  steps: 1000
+  batch_size: 8
+  lr: 0.001
+  warmup_steps: 20
+  weight_decay: 0.0
+  max_grad_norm: 1.0
+  seed: 0
+  log_every: 1
+
+# LoRA fine-tuning, L = L_MLM + lambda1 L_point + lambda2 L_dir, on one sample per train sim record
+# (its best other-instance reference, as retrieved at test time). The embedded model needs LoRA on
+# its MLP and lm_head too (EMBEDDED_LORA_TARGETS: its random frozen output layer bounds the logits
+# of attention-only adapters); a real Qwen2-VL would use [q_proj, k_proj, v_proj, o_proj].
+finetune:
+  steps: 450
+  batch_size: 2
+  lr: 0.001
+  warmup_steps: 20
+  weight_decay: 0.0
+  max_grad_norm: 1.0
+  lora_rank: 16
+  lora_alpha: 32
+  lora_dropout: 0.05
+  target_modules: [q_proj, k_proj, v_proj, o_proj, gate_proj, up_proj, down_proj, lm_head]
+  lambda1: 1.0
+  lambda2: 1.0
+  mlm_prob: 0.5
+  n_masked: 3
+  template_weight: 1.0
+  pose_head_hidden: 256
+  seed: 0
+  log_every: 1
+  references_per_target: 1
+  same_instance_fallback: false
+
+# Table 1's settings (zero_shot, all, local). zero_shot_generator: transfer (training-free) or mllm
+# (the pretrained-only MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
 evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 1000, workers: null}
+
+# Table 2 and the top-n / K figure: one DVC stage per item (ablate@<item>), '<group>-<value>' with
+# group components (Table 2 top, zero-shot), backbones (Table 2 bottom), top_n / k (the sweeps, seen
+# split). Each runs on a fixed, seeded subset of the test episodes (episodes_per_category; the
+# sweeps: sweep_episodes_per_category). Field docs: robmrag/evaluate/ablate_config.py.
+ablate:
+  items: [components-no_retrieval, components-text_cos, components-text_imd, components-text_cos_imd,
+    components-full, backbones-transfer, backbones-mllm, backbones-mllm_lora, backbones-qwen2vl,
+    top_n-1, top_n-3, top_n-5, top_n-7, top_n-10, k-0, k-2, k-4, k-6, k-8, k-10]
+  episodes_per_category: 3
+  sweep_episodes_per_category: 2
+  categories: []
+  subset_seed: 0
+  components_backbone: transfer
+  sweep_backbone: transfer
+  qwen2vl_checkpoint: null
+  qwen2vl_adapter: null
+  n_boot: 1000
+  workers: null
+
+# The paper's tables and figures from the rows of evaluate and ablate (robmrag/report/config.py).
+report: {delta: 0.01, denominator: strict, n_boot: 1000, paper_results: robmrag/data/paper_results.yaml}

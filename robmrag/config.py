@@ -55,14 +55,23 @@ class AssetsConfig:
         instances_per_category: Procedural instances generated per category.
         train_fraction: Fraction of a seen category's instances used for training (the KB and
             fine-tuning); the rest, and every instance of an unseen category, are test.
+        categories: Restrict the library to these categories (empty: all 30). Only for quick
+            profiles (the smoke test's); every report states the categories it covers.
     """
 
     source: str = "procedural"
     partnet_root: str | None = None
     instances_per_category: int = 10
     train_fraction: float = 0.8
+    categories: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        from robmrag.assets.categories import category_names
+
+        unknown = [c for c in self.categories if c not in category_names()]
+        if unknown:
+            raise ConfigError("assets.categories", f"names among {category_names()}",
+                              got=unknown)
         if self.source not in ("procedural", "partnet-mobility"):
             raise ConfigError("assets.source", "'procedural' or 'partnet-mobility'", got=self.source)
         if self.source == "partnet-mobility" and not self.partnet_root:
@@ -99,9 +108,12 @@ class TestsetConfig:
 
 
 def _section_types() -> dict[str, type]:
+    from robmrag.evaluate.ablate_config import AblateConfig
     from robmrag.evaluate.config import EvaluateConfig
+    from robmrag.generate.config import FinetuneConfig, GeneratorConfig, PretrainConfig
     from robmrag.kb.config import EncodersConfig, KBConfig
     from robmrag.refine.config import RefineConfig
+    from robmrag.report.config import ReportConfig
     from robmrag.retrieval.config import RetrievalConfig
     from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig, RolloutConfig, SceneConfig
 
@@ -117,7 +129,12 @@ def _section_types() -> dict[str, type]:
         "kb": KBConfig,
         "retrieval": RetrievalConfig,
         "refine": RefineConfig,
+        "generator": GeneratorConfig,
+        "pretrain": PretrainConfig,
+        "finetune": FinetuneConfig,
         "evaluate": EvaluateConfig,
+        "ablate": AblateConfig,
+        "report": ReportConfig,
     }
 
 
@@ -128,7 +145,13 @@ STAGE_SECTIONS: dict[str, list[str]] = {
     "assets": ["base", "assets", *SIM_SECTIONS],
     "testset": ["base", "assets", *SIM_SECTIONS, "testset"],
     "kb": ["base", "assets", *SIM_SECTIONS, "encoders", "kb"],
-    "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "evaluate"],
+    "pretrain": ["base", "generator", "pretrain"],
+    "finetune": ["base", "retrieval", "generator", "finetune"],
+    "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
+                 "evaluate"],
+    "ablate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
+               "evaluate", "ablate"],
+    "report": ["base", "ablate", "report"],
 }
 
 
@@ -147,7 +170,12 @@ class Params:
     kb: Any
     retrieval: Any
     refine: Any
+    generator: Any
+    pretrain: Any
+    finetune: Any
     evaluate: Any
+    ablate: Any
+    report: Any
 
 
 def _coerce(value: Any, tp: Any, key: str, file: str | None) -> Any:

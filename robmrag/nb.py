@@ -14,7 +14,9 @@ Usage (what ``dvc.yaml`` calls)::
    environment by ``scripts/setup.sh``), creates the output folder, and runs
    ``papermill.execute_notebook`` with one parameter per section (a dict) plus ``item`` for
    ``foreach``/``matrix`` stages, streaming cell output to the terminal,
-4. writes the executed notebook to ``reports/executed/NN_STAGE[@ITEM].ipynb``.
+4. writes the executed notebook to ``reports/executed/NN_STAGE[@ITEM].ipynb`` and, with
+   ``--html PATH``, renders it to HTML (nbconvert, code cells hidden): the report's
+   ``reports/report.html``.
 
 Downstream stages never read executed notebooks: notebooks write their data through the library.
 """
@@ -57,8 +59,12 @@ def run_stage(
     item: dict[str, str] | None = None,
     out_dir: Path = Path("reports/executed"),
     log_output: bool = True,
+    html: Path | None = None,
 ) -> Path:
-    """Execute the notebook of ``stage`` with its ``params.yaml`` sections; return the output path."""
+    """Execute the notebook of ``stage`` with its ``params.yaml`` sections; return the output path.
+
+    With ``html``, the executed notebook is also rendered there (:func:`export_html`).
+    """
     import jupytext
     import papermill
 
@@ -95,7 +101,27 @@ def run_stage(
         )
     finally:
         tmp_in.unlink(missing_ok=True)
+    if html is not None:
+        export_html(out, html)
     return out
+
+
+def export_html(notebook: Path, html: Path, exclude_input: bool = True) -> Path:
+    """Render an executed notebook to a standalone HTML page (images embedded).
+
+    Args:
+        notebook: The executed ``.ipynb``.
+        html: The page to write.
+        exclude_input: Hide code cells (a report shows its outputs and Markdown only).
+    """
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    nb = nbformat.read(str(notebook), as_version=4)
+    body, _ = HTMLExporter(exclude_input=exclude_input).from_notebook_node(nb)
+    html.parent.mkdir(parents=True, exist_ok=True)
+    html.write_text(body, encoding="utf-8")
+    return html
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -106,6 +132,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--item", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--out-dir", type=Path, default=Path("reports/executed"))
     ap.add_argument("--quiet", action="store_true", help="do not stream cell output")
+    ap.add_argument("--html", type=Path, default=None, metavar="PATH",
+                    help="also render the executed notebook to this HTML file")
     args = ap.parse_args(argv)
     if not args.quiet:  # papermill streams cell output through its logger at INFO
         import logging
@@ -117,8 +145,8 @@ def main(argv: list[str] | None = None) -> None:
         pm_log.setLevel(logging.INFO)
         pm_log.propagate = False
     out = run_stage(args.stage, args.params, _parse_item(args.item) or None, args.out_dir,
-                    log_output=not args.quiet)
-    print(f"robmrag.nb: wrote {out}")
+                    log_output=not args.quiet, html=args.html)
+    print(f"robmrag.nb: wrote {out}" + (f" and {args.html}" if args.html else ""))
 
 
 if __name__ == "__main__":

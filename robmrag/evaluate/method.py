@@ -110,12 +110,16 @@ class RobMRAGMethod:
 
             self.generator: Any = TransferGenerator(self._dense_encoder())
         elif spec.generator == "mllm":
+            from robmrag.generate.config import GeneratorConfig
             from robmrag.generate.mllm import MLLMGenerator, load_mllm
 
             if not spec.checkpoint:
                 raise ValueError(f"method {spec.name}: the mllm generator needs a checkpoint")
-            bundle = load_mllm(spec.checkpoint, adapter=spec.adapter, device="auto")
-            self.generator = MLLMGenerator(bundle)
+            gcfg = dataclasses.replace(getattr(P, "generator", None) or GeneratorConfig(),
+                                       checkpoint=spec.checkpoint, adapter=spec.adapter)
+            bundle = load_mllm(spec.checkpoint, adapter=spec.adapter, device=gcfg.device,
+                               dtype=gcfg.dtype, attn_implementation=gcfg.attn_implementation)
+            self.generator = MLLMGenerator(gcfg, bundle=bundle)
         else:
             raise ValueError(f"method {spec.name}: unknown generator {spec.generator!r}; "
                              "expected 'transfer' or 'mllm'")

@@ -1,7 +1,7 @@
 """Settings of the MLLM generator, its generic pretraining and its LoRA fine-tuning.
 
-Three frozen, validated dataclasses (the ``params.yaml`` pattern of :mod:`robmrag.config`; they
-are not wired into ``params.yaml`` yet):
+Three frozen, validated dataclasses, the ``generator``, ``pretrain`` and ``finetune`` sections of
+``params.yaml`` (the pattern of :mod:`robmrag.config`):
 
 - :class:`GeneratorConfig`: which local checkpoint (and optional LoRA adapter) answers, on which
   device and dtype, how long answers may be;
@@ -28,6 +28,9 @@ ATTENTION_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj")
 EMBEDDED_LORA_TARGETS = (*ATTENTION_TARGETS, "gate_proj", "up_proj", "down_proj", "lm_head")
 #: dtypes accepted by :attr:`GeneratorConfig.dtype`.
 DTYPES = ("auto", "float32", "bfloat16", "float16")
+#: Sizes of the embedded model (the keys of :data:`robmrag.generate.embedded.SIZES`; repeated
+#: here so that validating params does not import torch).
+EMBEDDED_SIZES = ("xs", "s", "m")
 
 
 def _int_at_least(key: str, v: object, minimum: int) -> None:
@@ -61,9 +64,15 @@ class GeneratorConfig:
         checkpoint: Local folder of a Qwen2-VL / Qwen2.5-VL class checkpoint (the paper:
             ``Qwen/Qwen2-VL-7B-Instruct``; the ablation: ``Qwen/Qwen2.5-VL-7B-Instruct``), or of
             the embedded small model (:func:`robmrag.generate.embedded.build_embedded`). Never
-            downloaded: a missing folder is an error saying what to put there.
+            downloaded: a missing folder is an error saying what to put there. ``None`` (the
+            pipeline's default): the embedded model that the ``pretrain`` stage builds and
+            writes to ``<data_dir>/pretrain/model``; a path makes the ``pretrain`` stage skip
+            (a real checkpoint is already pretrained) and ``finetune`` / ``evaluate`` use it.
+            :class:`~robmrag.generate.mllm.MLLMGenerator` needs a path (or a loaded bundle).
         adapter: Folder of a LoRA adapter (+ ``pose_head.pt``) written by
-            :func:`robmrag.generate.train.save_finetuned`, or ``None`` for the base model.
+            :func:`robmrag.generate.train.save_finetuned`, or ``None`` for the base model (in
+            the pipeline: ``None`` = the ``finetune`` stage's ``<data_dir>/finetune/adapter``
+            for the All / Local settings).
         max_new_tokens: Most tokens generated per answer (the released code: 256).
         batch_size: Inputs generated together (left-padded).
         device: ``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``.
@@ -78,7 +87,7 @@ class GeneratorConfig:
         pick: ``pick`` of :func:`~robmrag.generate.answer.parse_answer`.
     """
 
-    checkpoint: str = "models/Qwen2-VL-7B-Instruct"
+    checkpoint: str | None = "models/Qwen2-VL-7B-Instruct"
     adapter: str | None = None
     max_new_tokens: int = 256
     batch_size: int = 1
@@ -91,8 +100,10 @@ class GeneratorConfig:
 
     def __post_init__(self) -> None:
         """Validate the fields."""
-        if not isinstance(self.checkpoint, str) or not self.checkpoint.strip():
-            raise ConfigError("generator.checkpoint", "a local folder path", got=self.checkpoint)
+        if self.checkpoint is not None and (not isinstance(self.checkpoint, str)
+                                            or not self.checkpoint.strip()):
+            raise ConfigError("generator.checkpoint", "a local folder path or null",
+                              got=self.checkpoint)
         if self.adapter is not None and (not isinstance(self.adapter, str) or not self.adapter):
             raise ConfigError("generator.adapter", "a folder path or null", got=self.adapter)
         _int_at_least("generator.max_new_tokens", self.max_new_tokens, 1)
@@ -124,6 +135,9 @@ class PretrainConfig:
 
     Every parameter of the MLLM trains (vision tower, merger, language model); the pose head
     does not. The loss is the token cross-entropy of the answer (and its ``<|im_end|>``).
+    The ``pretrain`` stage also builds the embedded model (``model_size`` ... ``corpus_prompts``)
+    and its data from the KB's simulation records (``naming_per_record`` ... ``neg_min_dist``;
+    exact rules in :func:`robmrag.generate.datasets.pretrain_examples`).
 
     Attributes:
         steps: Optimiser steps.
@@ -132,8 +146,24 @@ class PretrainConfig:
         warmup_steps: Linear warm-up steps.
         weight_decay: AdamW weight decay.
         max_grad_norm: Gradient clipping norm (0 turns clipping off).
-        seed: Seed of the example order.
+        seed: Seed of the example order (and, with ``base.seed``, of the data and the
+            embedded model's random weights).
         log_every: Keep one log row every this many steps (the last step is always kept).
+        model_size: Embedded model size (``xs``, ``s``, ``m``; see
+            :data:`robmrag.generate.embedded.SIZES`).
+        image_side: Square side every image is resized to (multiple of 28; 112: 16 visual
+            tokens per image).
+        vocab_size: Largest tokenizer vocabulary.
+        corpus_prompts: Prompts of :func:`~robmrag.generate.embedded.default_corpus` in the
+            tokenizer corpus (the KB's instructions and object names are added).
+        naming_per_record: Object-naming questions per KB record.
+        affordance_pos: Positive point-affordance questions per record.
+        affordance_neg: Negative point-affordance questions per record.
+        pos_radius: Positives lie within this distance of the stored contact pixel (fraction
+            of the image side).
+        pos_depth_tol: ... and within this depth (metres) of the contact's depth (same
+            surface); 0 turns the depth test off.
+        neg_min_dist: Negatives lie at least this far from the contact (fraction of the side).
     """
 
     steps: int = 200
@@ -144,6 +174,16 @@ class PretrainConfig:
     max_grad_norm: float = 1.0
     seed: int = 0
     log_every: int = 1
+    model_size: str = "xs"
+    image_side: int = 112
+    vocab_size: int = 2048
+    corpus_prompts: int = 200
+    naming_per_record: int = 1
+    affordance_pos: int = 2
+    affordance_neg: int = 2
+    pos_radius: float = 0.02
+    pos_depth_tol: float = 0.03
+    neg_min_dist: float = 0.2
 
     def __post_init__(self) -> None:
         """Validate the fields."""
@@ -155,6 +195,25 @@ class PretrainConfig:
         _number_in("pretrain.max_grad_norm", self.max_grad_norm, 0.0, 1e6)
         _int_at_least("pretrain.seed", self.seed, 0)
         _int_at_least("pretrain.log_every", self.log_every, 1)
+        if self.model_size not in EMBEDDED_SIZES:
+            raise ConfigError("pretrain.model_size", "one of " + ", ".join(EMBEDDED_SIZES),
+                              got=self.model_size)
+        _int_at_least("pretrain.image_side", self.image_side, 28)
+        if self.image_side % 28:
+            raise ConfigError("pretrain.image_side", "a multiple of 28 (patch 14 x merge 2)",
+                              got=self.image_side)
+        _int_at_least("pretrain.vocab_size", self.vocab_size, 300)
+        _int_at_least("pretrain.corpus_prompts", self.corpus_prompts, 1)
+        _int_at_least("pretrain.naming_per_record", self.naming_per_record, 0)
+        _int_at_least("pretrain.affordance_pos", self.affordance_pos, 0)
+        _int_at_least("pretrain.affordance_neg", self.affordance_neg, 0)
+        if self.naming_per_record + self.affordance_pos + self.affordance_neg == 0:
+            raise ConfigError("pretrain.naming_per_record",
+                              "at least one question per record (naming or affordance)",
+                              got=0)
+        _number_in("pretrain.pos_radius", self.pos_radius, 0.0, 0.5, lo_open=True)
+        _number_in("pretrain.pos_depth_tol", self.pos_depth_tol, 0.0, 1e3)
+        _number_in("pretrain.neg_min_dist", self.neg_min_dist, 0.0, 1.5, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -188,6 +247,13 @@ class FinetuneConfig:
             none).
         seed: Seed of the order, the masks and a new pose head.
         log_every: Keep one log row every this many steps (the last step is always kept).
+        references_per_target: Samples per target record of the ``finetune`` stage's data: one
+            per each of its best-ranked references (1: the best only); see
+            :func:`robmrag.generate.datasets.finetune_examples`.
+        same_instance_fallback: When a target has no record of another instance with its
+            object name, use the best record of its own instance (itself as a last resort)
+            instead of dropping it. Only for KBs with one train instance per category (the
+            ``tiny`` profile's plumbing run); off, every reference is another instance.
     """
 
     steps: int = 300
@@ -208,6 +274,8 @@ class FinetuneConfig:
     pose_head_hidden: int = 256
     seed: int = 0
     log_every: int = 1
+    references_per_target: int = 1
+    same_instance_fallback: bool = False
 
     def __post_init__(self) -> None:
         """Validate the fields."""
@@ -232,3 +300,7 @@ class FinetuneConfig:
         _int_at_least("finetune.pose_head_hidden", self.pose_head_hidden, 1)
         _int_at_least("finetune.seed", self.seed, 0)
         _int_at_least("finetune.log_every", self.log_every, 1)
+        _int_at_least("finetune.references_per_target", self.references_per_target, 1)
+        if not isinstance(self.same_instance_fallback, bool):
+            raise ConfigError("finetune.same_instance_fallback", "true or false",
+                              got=self.same_instance_fallback)

@@ -29,8 +29,36 @@ def run_kb(P: Any) -> Any:
     return f(P)
 
 
+def run_pretrain(P: Any) -> Any:
+    """The ``pretrain`` stage; see :func:`robmrag.stages.pretrain.run_pretrain`."""
+    from robmrag.stages.pretrain import run_pretrain as f
+
+    return f(P)
+
+
+def run_finetune(P: Any) -> Any:
+    """The ``finetune`` stage; see :func:`robmrag.stages.finetune.run_finetune`."""
+    from robmrag.stages.finetune import run_finetune as f
+
+    return f(P)
+
+
 def run_evaluate(P: Any, setting: str) -> Any:
     """The ``evaluate@<setting>`` stage; see :func:`robmrag.stages.evaluate.run_evaluate`."""
     from robmrag.stages.evaluate import run_evaluate as f
 
     return f(P, setting)
+
+
+def run_ablate(P: Any, item: str) -> Any:
+    """The ``ablate@<item>`` stage; see :func:`robmrag.stages.ablate.run_ablate`."""
+    from robmrag.stages.ablate import run_ablate as f
+
+    return f(P, item)
+
+
+def run_report(P: Any) -> Any:
+    """The ``report`` stage; see :func:`robmrag.stages.report.run_report`."""
+    from robmrag.stages.report import run_report as f
+
+    return f(P)

@@ -52,16 +52,17 @@ def count_table(index: pd.DataFrame) -> pd.DataFrame:
 def run_assets(P: Params) -> AssetsResult:
     """Build ``data/assets`` (+ ``index.csv``), ``reports/metrics/assets.json`` and the gallery."""
     out = assets_dir(P)
+    wanted = list(P.assets.categories) or category_names()
     index = build_library(
         out,
-        instances_per_category=P.assets.instances_per_category,
+        instances_per_category={c: P.assets.instances_per_category for c in wanted},
         seed=P.base.seed,
         train_fraction=P.assets.train_fraction,
         source=P.assets.source,
         partnet_root=P.assets.partnet_root,
     )
     counts = count_table(index)
-    missing = [c for c in category_names() if c not in counts.index or counts.loc[c, "test"] == 0]
+    missing = [c for c in wanted if c not in counts.index or counts.loc[c, "test"] == 0]
     if missing:
         raise RuntimeError(f"assets: no test instances for categories {missing}")
     METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,8 @@ Each writes ``data/evaluate/<setting>/rows.jsonl`` (one row per episode, resumab
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,22 +44,71 @@ class EvaluateResult:
     metrics_path: Path
 
 
+def _base_checkpoint(P: Any, setting: str) -> str:
+    """``generator.checkpoint``, else the pretrain stage's ``<data_dir>/pretrain/model``."""
+    gen = getattr(P, "generator", None)
+    if gen is not None and gen.checkpoint is not None:
+        return str(gen.checkpoint)
+    p = Path(P.base.data_dir) / "pretrain" / "model"
+    if not (p / "config.json").is_file():
+        raise FileNotFoundError(f"evaluate@{setting}: no pretrained MLLM at {p}; run the "
+                                "pretrain stage first (dvc repro pretrain)")
+    return str(p)
+
+
 def method_for(P: Any, setting: str) -> MethodSpec:
-    """The method a setting evaluates."""
+    """The method a setting evaluates.
+
+    ``zero_shot`` with ``evaluate.zero_shot_generator: mllm`` uses ``evaluate.checkpoint``, else
+    ``generator.checkpoint``, else the pretrained-only embedded model
+    (``<data_dir>/pretrain/model``, never trained on a pose). ``all`` / ``local`` use the
+    checkpoint the ``finetune`` stage started from (``generator.checkpoint`` or
+    ``<data_dir>/pretrain/model``) with ``generator.adapter`` or the ``finetune`` stage's
+    ``<data_dir>/finetune/adapter`` (LoRA + pose head).
+    """
     data = Path(P.base.data_dir)
     if setting == "zero_shot":
         gen = P.evaluate.zero_shot_generator
-        ckpt = P.evaluate.checkpoint or str(data / "pretrain" / "model") if gen == "mllm" else None
+        ckpt = None
+        if gen == "mllm":
+            ckpt = P.evaluate.checkpoint or _base_checkpoint(P, setting)
         return MethodSpec(name=f"robmrag-{gen}", generator=gen, checkpoint=ckpt)
     if setting in ("all", "local"):
-        adapter = data / "finetune" / "adapter"
-        if not adapter.exists():
+        gcfg = getattr(P, "generator", None)
+        adapter = Path(gcfg.adapter) if gcfg is not None and gcfg.adapter else (
+            data / "finetune" / "adapter")
+        if not (adapter / "adapter_config.json").is_file():
             raise FileNotFoundError(f"evaluate@{setting}: no fine-tuned adapter at {adapter}; "
                                     "run the finetune stage first (dvc repro finetune)")
-        ckpt = P.evaluate.checkpoint or str(data / "pretrain" / "model")
-        return MethodSpec(name="robmrag-mllm-lora", generator="mllm", checkpoint=ckpt,
-                          adapter=str(adapter))
+        return MethodSpec(name="robmrag-mllm-lora", generator="mllm",
+                          checkpoint=_base_checkpoint(P, setting), adapter=str(adapter))
     raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
+
+
+#: Files above this size are fingerprinted by name and size only (a 7B checkpoint's shards).
+_HASH_LIMIT = 256 * 2**20
+
+
+def model_fingerprint(P: Any, spec: MethodSpec) -> str:
+    """A hash of the MLLM's files (checkpoint, adapter) and the ``generator`` section.
+
+    The rows of an evaluation resume only when this matches, so a retrained adapter or
+    checkpoint at the same path is evaluated afresh.
+    """
+    h = hashlib.sha256()
+    gen = getattr(P, "generator", None)
+    h.update(json.dumps(dataclasses.asdict(gen) if gen is not None else {}, sort_keys=True,
+                        default=str).encode())
+    for folder in (spec.checkpoint, spec.adapter):
+        if not folder or not Path(folder).is_dir():
+            continue
+        for f in sorted(Path(folder).rglob("*")):
+            if not f.is_file():
+                continue
+            h.update(f"{f.relative_to(folder)}:{f.stat().st_size}".encode())
+            if f.stat().st_size <= _HASH_LIMIT:
+                h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()[:16]
 
 
 def run_evaluate(P: Any, setting: str) -> EvaluateResult:
@@ -74,7 +125,9 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
         spec = method_for(P, "all")
     else:
         spec = method_for(P, setting)
-        rows = evaluate(P, spec, load_episodes(data), out, setting, workers=P.evaluate.workers)
+        extra = model_fingerprint(P, spec) if spec.generator == "mllm" else ""
+        rows = evaluate(P, spec, load_episodes(data), out, setting, workers=P.evaluate.workers,
+                        extra_fingerprint=extra)
     deltas = P.rollout.deltas
     metrics = summarize(rows, deltas, n_boot=P.evaluate.n_boot) if len(rows) else {
         "n_episodes": 0}

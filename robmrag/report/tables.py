@@ -1,0 +1,452 @@
+"""The paper's tables from evaluation rows: Table 1 (per category), Table 2 (ablations), sweeps.
+
+Everything here reads data (rows as DataFrames, summaries as dicts, the paper's numbers as a
+dict) and returns DataFrames; :func:`to_markdown` and :func:`to_latex` render them. Measured rows
+and the numbers **reported in the paper** are separate rows with a ``source`` column that says
+which is which; they are never averaged together.
+
+ASR is in percent. Averages come two ways (see :mod:`robmrag.evaluate.metrics`):
+``category-averaged`` (the mean of per-category rates, the paper's AVG column) and
+``sample-weighted`` (all episodes of the split pooled, the released scripts' mean), each with a
+stratified bootstrap 95% interval.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import yaml
+
+from robmrag.assets.categories import category_names, get_category
+from robmrag.evaluate.ablate_config import BACKBONES, COMPONENTS, parse_item
+from robmrag.evaluate.metrics import (
+    NOT_EXECUTED,
+    per_category,
+    pooled,
+    success_column,
+    wilson_interval,
+)
+
+MEASURED = "measured"
+PAPER = "reported in the paper"
+#: The four average columns of Table 1, after the 30 category columns.
+AVG_COLUMNS = ("seen AVG", "unseen AVG", "seen mean (sample-weighted)",
+               "unseen mean (sample-weighted)")
+SETTING_LABELS = {"zero_shot": "Zero-shot", "all": "All", "local": "Local"}
+
+BACKBONE_LABELS = {
+    "transfer": "training-free transfer generator (zero-shot)",
+    "mllm": "embedded MLLM, pre-trained only (zero-shot; stand-in for Qwen2-VL-7B)",
+    "mllm_lora": "embedded MLLM + LoRA (All; stand-in for Qwen2-VL-7B + LoRA)",
+    "qwen2vl": "local Qwen2-VL checkpoint",
+}
+
+
+# ----------------------------------------------------------------------------------- inputs
+def read_rows(path: str | Path) -> pd.DataFrame:
+    """Episode rows of a ``rows.jsonl`` (header lines without ``episode_id`` are skipped)."""
+    p = Path(path)
+    if not p.exists():
+        return pd.DataFrame()
+    recs = []
+    for line in p.read_text().splitlines():
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:  # a line cut by a crash
+            continue
+        if "episode_id" in r:
+            recs.append(r)
+    return pd.DataFrame(recs)
+
+
+def load_paper(path: str | Path) -> dict:
+    """The paper's reported numbers (``robmrag/data/paper_results.yaml``)."""
+    return yaml.safe_load(Path(path).read_text())
+
+
+@dataclass
+class AblationRun:
+    """One ablation item as the report sees it.
+
+    Attributes:
+        item: The item name (``top_n-5``).
+        summary: Its ``summary.json`` (group, value, setting, split, subset, backends, skipped).
+        rows: Its episode rows (empty when skipped or missing).
+    """
+
+    item: str
+    summary: dict
+    rows: pd.DataFrame
+
+
+def load_ablation(folder: str | Path, item: str) -> AblationRun:
+    """Read ``<folder>/summary.json`` and ``<folder>/rows.jsonl`` (missing: a 'not run' run)."""
+    f = Path(folder)
+    sp = f / "summary.json"
+    rows = read_rows(f / "rows.jsonl")
+    if sp.exists():
+        summary = json.loads(sp.read_text())
+    else:
+        it = parse_item(item)
+        summary = {"item": item, "group": it.group, "value": it.value,
+                   "incomplete": f"no {sp}: the stage has not finished"
+                                 + (f" ({len(rows)} rows so far)" if len(rows) else "")}
+        if not len(rows):
+            summary["skipped"] = f"not run (no {sp})"
+    return AblationRun(item, summary, rows)
+
+
+# ----------------------------------------------------------------------------------- helpers
+def _executed(rows: pd.DataFrame, strict: bool) -> pd.DataFrame:
+    if strict or "failure" not in rows:
+        return rows
+    return rows[~rows.failure.isin(NOT_EXECUTED)]
+
+
+def _pct(x: float) -> float:
+    return 100.0 * x if x == x else math.nan
+
+
+def split_averages(rows: pd.DataFrame, delta: float, strict: bool = True, n_boot: int = 1000,
+                   seed: int = 0) -> dict[str, dict[str, float]]:
+    """Seen / unseen averages in %: ``category_averaged`` and ``sample_weighted`` with bootstrap
+    95% intervals (``ca_lo``, ``ca_hi``, ``sw_lo``, ``sw_hi``), ``n`` and ``n_categories``."""
+    if len(rows) == 0:
+        nan = {k: math.nan for k in ("category_averaged", "sample_weighted", "ca_lo", "ca_hi",
+                                     "sw_lo", "sw_hi")}
+        return {s: {**nan, "n": 0, "n_categories": 0} for s in ("seen", "unseen", "all")}
+    pool = pooled(rows, delta, strict=strict, n_boot=n_boot, seed=seed)
+    out: dict[str, dict[str, float]] = {}
+    for split, d in pool.items():
+        out[split] = {k: (_pct(v) if k not in ("n", "n_categories") else v) for k, v in d.items()}
+    return out
+
+
+def _row_label(setting: str) -> str:
+    return f"Ours ({SETTING_LABELS.get(setting, setting)})"
+
+
+def short_backends(rows: pd.DataFrame) -> dict[str, str]:
+    """The ``backends`` of the first row (what the method used), or ``{}``."""
+    if len(rows) and "backends" in rows and isinstance(rows.backends.iloc[0], dict):
+        return dict(rows.backends.iloc[0])
+    return {}
+
+
+# ----------------------------------------------------------------------------------- Table 1
+def table1(settings: Mapping[str, pd.DataFrame], paper: dict, delta: float, strict: bool = True,
+           n_boot: int = 1000, seed: int = 0) -> pd.DataFrame:
+    """Table 1: per-category ASR (%) of every setting present, then the paper's rows.
+
+    Args:
+        settings: Rows per setting (``zero_shot``, ``all``, ``local``); empty frames are left out.
+        paper: :func:`load_paper`'s dict (its ``table1``).
+        delta: Success threshold.
+        strict: Strict denominator (every episode) or compatible (executed pulls only).
+        n_boot: Bootstrap resamples of the averages' intervals.
+        seed: Bootstrap seed.
+
+    Returns:
+        Index = row labels; columns ``source``, ``setting``, ``kind`` (``ASR %`` or ``n``), the 30
+        categories in the RobMRAG order, then :data:`AVG_COLUMNS`. Per setting: an ``ASR %`` row
+        and an ``n`` row (episodes per category); then one row per setting of the paper, with
+        ``source`` = :data:`PAPER` (the paper gives no sample-weighted mean: NaN).
+    """
+    cats = category_names()
+    recs: list[dict[str, Any]] = []
+    index: list[str] = []
+    for setting, rows in settings.items():
+        if rows is None or len(rows) == 0:
+            continue
+        pc = per_category(rows, delta, strict=strict)
+        av = split_averages(rows, delta, strict, n_boot, seed)
+        asr = {c: _pct(float(pc.loc[c, "asr"])) for c in cats}
+        asr.update({AVG_COLUMNS[0]: av["seen"]["category_averaged"],
+                    AVG_COLUMNS[1]: av["unseen"]["category_averaged"],
+                    AVG_COLUMNS[2]: av["seen"]["sample_weighted"],
+                    AVG_COLUMNS[3]: av["unseen"]["sample_weighted"]})
+        recs.append({"source": MEASURED, "setting": setting, "kind": "ASR %", **asr})
+        index.append(f"{_row_label(setting)} [measured]")
+        n = {c: float(pc.loc[c, "n"]) for c in cats}
+        n.update({AVG_COLUMNS[0]: av["seen"]["n"], AVG_COLUMNS[1]: av["unseen"]["n"],
+                  AVG_COLUMNS[2]: av["seen"]["n"], AVG_COLUMNS[3]: av["unseen"]["n"]})
+        recs.append({"source": MEASURED, "setting": setting, "kind": "n", **n})
+        index.append(f"{_row_label(setting)} [n episodes]")
+    for setting, p in (paper.get("table1") or {}).items():
+        vals = {c: float(p["categories"][c]) for c in cats}
+        vals.update({AVG_COLUMNS[0]: float(p["seen_avg"]), AVG_COLUMNS[1]: float(p["unseen_avg"]),
+                     AVG_COLUMNS[2]: math.nan, AVG_COLUMNS[3]: math.nan})
+        recs.append({"source": PAPER, "setting": setting, "kind": "ASR %", **vals})
+        index.append(f"{p['label']} [{PAPER}]")
+    cols = ["source", "setting", "kind", *cats, *AVG_COLUMNS]
+    return pd.DataFrame(recs, index=index, columns=cols)
+
+
+def averages_table(settings: Mapping[str, pd.DataFrame], delta: float, strict: bool = True,
+                   n_boot: int = 1000, seed: int = 0, paper: dict | None = None) -> pd.DataFrame:
+    """The seen / unseen averages of every setting, both ways, with bootstrap 95% intervals.
+
+    Columns: ``source``, ``setting``, ``split``, ``average`` (``category-averaged (paper AVG)`` or
+    ``sample-weighted (released)``), ``ASR %``, ``lo``, ``hi``, ``n episodes``, ``n categories``.
+    The paper's AVG values (no interval) follow as :data:`PAPER` rows.
+    """
+    recs: list[dict[str, Any]] = []
+    for setting, rows in settings.items():
+        if rows is None or len(rows) == 0:
+            continue
+        av = split_averages(rows, delta, strict, n_boot, seed)
+        for split in ("seen", "unseen"):
+            a = av[split]
+            for kind, key, lo, hi in (("category-averaged (paper AVG)", "category_averaged",
+                                       "ca_lo", "ca_hi"),
+                                      ("sample-weighted (released)", "sample_weighted",
+                                       "sw_lo", "sw_hi")):
+                recs.append({"source": MEASURED, "setting": setting, "split": split,
+                             "average": kind, "ASR %": a[key], "lo": a[lo], "hi": a[hi],
+                             "n episodes": a["n"], "n categories": a["n_categories"]})
+    for setting, p in ((paper or {}).get("table1") or {}).items():
+        for split in ("seen", "unseen"):
+            recs.append({"source": PAPER, "setting": setting, "split": split,
+                         "average": "category-averaged (paper AVG)",
+                         "ASR %": float(p[f"{split}_avg"]), "lo": math.nan, "hi": math.nan,
+                         "n episodes": math.nan, "n categories": 20 if split == "seen" else 10})
+    return pd.DataFrame(recs, columns=["source", "setting", "split", "average", "ASR %", "lo",
+                                       "hi", "n episodes", "n categories"])
+
+
+def format_table1(t1: pd.DataFrame, split: str | None = None) -> pd.DataFrame:
+    """Strings for display: measured ASR to 1 decimal, the paper's to 2, ``n`` as integers.
+
+    Args:
+        t1: :func:`table1`'s frame.
+        split: ``seen`` or ``unseen`` keeps that split's categories and averages only.
+    """
+    cats = category_names()
+    if split is not None:
+        cats = [c for c in cats if get_category(c).split == split]
+        avg = [a for a in AVG_COLUMNS if a.startswith(split)]
+    else:
+        avg = list(AVG_COLUMNS)
+    cols = [*cats, *avg]
+    out = pd.DataFrame(index=t1.index, columns=["source", *cols], dtype=object)
+    for idx, r in t1.iterrows():
+        out.loc[idx, "source"] = r["source"]
+        for c in cols:
+            v = r[c]
+            if v != v:
+                out.loc[idx, c] = "—"
+            elif r["kind"] == "n":
+                out.loc[idx, c] = f"{int(v)}"
+            else:
+                out.loc[idx, c] = f"{v:.2f}" if r["source"] == PAPER else f"{v:.1f}"
+    return out
+
+
+# ----------------------------------------------------------------------------------- Table 2
+def _seen_unseen(rows: pd.DataFrame, delta: float, strict: bool, n_boot: int, seed: int
+                 ) -> dict[str, Any]:
+    av = split_averages(rows, delta, strict, n_boot, seed)
+    out: dict[str, Any] = {}
+    for s in ("seen", "unseen"):
+        a = av[s]
+        out[f"{s} ASR % (cat-avg)"] = a["category_averaged"]
+        out[f"{s} 95% CI"] = (f"[{a['ca_lo']:.1f}, {a['ca_hi']:.1f}]" if a["n"] else "—")
+        out[f"{s} ASR % (sample-weighted)"] = a["sample_weighted"]
+        out[f"n {s}"] = a["n"]
+    return out
+
+
+def _generator_label(run: AblationRun) -> str:
+    b = short_backends(run.rows)
+    g = b.get("generator") or (run.summary.get("generator") or "—")
+    return str(g).split(" (")[0]
+
+
+def table2(runs: Sequence[AblationRun], paper: dict, delta: float, strict: bool = True,
+           n_boot: int = 1000, seed: int = 0) -> pd.DataFrame:
+    """Table 2: the component rows then the backbone rows; measured, then the paper's.
+
+    Skipped or missing items are kept as rows with their reason in ``note`` and no numbers.
+    Columns: ``block``, ``row``, ``source``, ``item``, seen / unseen ASR (category-averaged with
+    its bootstrap interval, and sample-weighted), ``n seen``, ``n unseen``,
+    ``episodes/category``, ``generator``, ``setting``, ``note``.
+    """
+    by_item = {r.item: r for r in runs}
+    p2 = paper.get("table2") or {}
+    recs: list[dict[str, Any]] = []
+    blocks = (("components", "Main component ablation (zero-shot)", COMPONENTS),
+              ("backbones", "Generator backbones", BACKBONES))
+    empty = _seen_unseen(pd.DataFrame(), delta, strict, n_boot, seed)
+    for group, block, names in blocks:
+        for name in names:
+            run = by_item.get(f"{group}-{name}")
+            if run is None:
+                continue
+            if group == "components":
+                label = p2.get("components", {}).get(name, {}).get("label", name)
+            else:
+                label = BACKBONE_LABELS[name]
+            ok = len(run.rows) > 0
+            nums = _seen_unseen(run.rows, delta, strict, n_boot, seed) if ok else empty
+            note = run.summary.get("skipped") or ""
+            if ok and group == "components" and name == "no_retrieval":
+                note = "the MLLM with no reference"
+            if ok and run.summary.get("incomplete"):
+                note = f"INCOMPLETE: {run.summary['incomplete']}"
+            recs.append({"block": block, "row": label, "source": MEASURED, "item": run.item,
+                         **nums, "episodes/category": run.summary.get("episodes_per_category"),
+                         "generator": _generator_label(run) if ok else "—",
+                         "setting": run.summary.get("setting", "—"),
+                         "note": f"skipped: {note}" if not ok else note})
+        if group == "components":
+            prow = [(v["label"], v) for v in (p2.get("components") or {}).values()]
+            setting = "zero_shot"
+            gen = "Qwen2-VL-7B-Instruct"
+        else:
+            prow = [(v["label"], v) for v in (p2.get("backbones") or [])]
+            setting = "all"
+            gen = "(the row)"
+        for label, v in prow:
+            recs.append({"block": block, "row": label, "source": PAPER, "item": "—",
+                         **{**empty, "seen ASR % (cat-avg)": float(v["seen"]),
+                            "unseen ASR % (cat-avg)": float(v["unseen"]),
+                            "seen 95% CI": "—", "unseen 95% CI": "—",
+                            "n seen": math.nan, "n unseen": math.nan},
+                         "episodes/category": None, "generator": gen, "setting": setting,
+                         "note": ""})
+    cols = ["block", "row", "source", "item", "seen ASR % (cat-avg)", "seen 95% CI",
+            "seen ASR % (sample-weighted)", "unseen ASR % (cat-avg)", "unseen 95% CI",
+            "unseen ASR % (sample-weighted)", "n seen", "n unseen", "episodes/category",
+            "generator", "setting", "note"]
+    return pd.DataFrame(recs, columns=cols)
+
+
+def format_table2(t2: pd.DataFrame) -> pd.DataFrame:
+    """Table 2 for display: ``ASR [95% CI]`` cells, the paper's values to 2 decimals."""
+    f = _fmt(t2)
+    out = pd.DataFrame({"block": [b.split(" ")[0].replace("Main", "components")
+                                  .replace("Generator", "backbones") for b in t2.block],
+                        "row": t2.row, "source": t2.source, "item": t2["item"]})
+    for s in ("seen", "unseen"):
+        ci = t2[f"{s} 95% CI"]
+        out[f"test {s}: cat-avg [95% CI]"] = [
+            v if c in ("—", None) else f"{v} {c}"
+            for v, c in zip(f[f"{s} ASR % (cat-avg)"], ci, strict=True)]
+        out[f"test {s}: sample-weighted"] = f[f"{s} ASR % (sample-weighted)"]
+    out["n seen / unseen"] = [f"{a} / {b}" for a, b in zip(f["n seen"], f["n unseen"],
+                                                           strict=True)]
+    for c in ("generator", "setting", "note"):
+        out[c] = f[c]
+    return out
+
+
+# ----------------------------------------------------------------------------------- sweeps
+def sweep_table(runs: Sequence[AblationRun], delta: float, strict: bool = True,
+                n_boot: int = 1000, seed: int = 0) -> pd.DataFrame:
+    """The top-n and K sweeps (seen split): one row per item that ran.
+
+    Columns: ``group`` (``top_n`` / ``k``), ``value``, ``n``, ``successes``, ``ASR %``
+    (sample-weighted) with its Wilson 95% ``lo`` / ``hi``, ``ASR % (cat-avg)`` with its bootstrap
+    95% ``ca_lo`` / ``ca_hi``, ``n categories``, ``s/episode`` (mean wall time of an episode).
+    """
+    col = success_column(delta)
+    recs: list[dict[str, Any]] = []
+    for run in runs:
+        group = run.summary.get("group")
+        if group not in ("top_n", "k") or len(run.rows) == 0:
+            continue
+        rows = _executed(run.rows, strict)
+        k, n = int(rows[col].sum()), int(len(rows))
+        lo, hi = wilson_interval(k, n)
+        av = split_averages(run.rows, delta, strict, n_boot, seed)["all"]
+        recs.append({"group": group, "value": int(run.summary["value"]), "n": n, "successes": k,
+                     "ASR %": _pct(k / n) if n else math.nan, "lo": _pct(lo), "hi": _pct(hi),
+                     "ASR % (cat-avg)": av["category_averaged"], "ca_lo": av["ca_lo"],
+                     "ca_hi": av["ca_hi"], "n categories": av["n_categories"],
+                     "s/episode": float(run.rows.wall_s.mean()) if "wall_s" in run.rows else
+                     math.nan})
+    cols = ["group", "value", "n", "successes", "ASR %", "lo", "hi", "ASR % (cat-avg)", "ca_lo",
+            "ca_hi", "n categories", "s/episode"]
+    df = pd.DataFrame(recs, columns=cols)
+    return df.sort_values(["group", "value"], ascending=[False, True]).reset_index(drop=True)
+
+
+# ----------------------------------------------------------------------------------- backends
+def backends_table(sources: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """Every distinct backend (slot, description) and the runs that used it."""
+    seen: dict[tuple[str, str], list[str]] = {}
+    for name, rows in sources.items():
+        for slot, desc in short_backends(rows).items():
+            seen.setdefault((slot, str(desc)), []).append(name)
+    recs = [{"slot": s, "backend": d, "used by": ", ".join(u)} for (s, d), u in seen.items()]
+    return pd.DataFrame(recs, columns=["slot", "backend", "used by"]).sort_values(
+        ["slot", "backend"]).reset_index(drop=True)
+
+
+def reference_sources(rows: pd.DataFrame) -> dict[str, int]:
+    """How often each KB source gave the reference (``none``: no reference)."""
+    if len(rows) == 0 or "reference_source" not in rows:
+        return {}
+    vc = rows.reference_source.fillna("none").value_counts().sort_index()
+    return {str(k): int(v) for k, v in vc.items()}
+
+
+# ----------------------------------------------------------------------------------- rendering
+#: Columns shown as integers.
+INT_COLUMNS = frozenset({"n", "successes", "n categories", "n episodes", "n seen", "n unseen",
+                         "episodes/category", "value"})
+
+
+def _fmt(df: pd.DataFrame, digits: int = 1) -> pd.DataFrame:
+    """Numbers as strings: ``digits`` decimals (2 on rows reported in the paper, as printed
+    there), integers for :data:`INT_COLUMNS`, NaN and ``None`` as an em dash."""
+    out = df.copy().astype(object)
+    paper_row = (out["source"] == PAPER).tolist() if "source" in out else [False] * len(out)
+    for c in out.columns:
+        vals: list[Any] = []
+        for v, is_paper in zip(out[c], paper_row, strict=True):
+            if v is None or (isinstance(v, numbers.Real) and math.isnan(float(v))):
+                vals.append("—")
+            elif isinstance(v, numbers.Real) and not isinstance(v, bool):
+                vals.append(f"{int(v)}" if c in INT_COLUMNS else
+                            f"{float(v):.{2 if is_paper else digits}f}")
+            else:
+                vals.append(v)
+        out[c] = vals
+    return out
+
+
+def display_frame(df: pd.DataFrame, digits: int = 1) -> pd.DataFrame:
+    """``df`` with numbers as strings (``digits`` decimals, NaN as an em dash) for display."""
+    return _fmt(df, digits)
+
+
+def to_markdown(df: pd.DataFrame, digits: int = 1, index: bool = True) -> str:
+    """A GitHub Markdown table (numbers already formatted where strings)."""
+    return _fmt(df, digits).to_markdown(index=index, disable_numparse=True)
+
+
+def to_latex(df: pd.DataFrame, caption: str, label: str, digits: int = 1,
+             index: bool = True, resize: bool = False) -> str:
+    """A booktabs LaTeX table (``resize``: scaled to the text width)."""
+    body = _fmt(df, digits).to_latex(index=index, escape=True)
+    if resize:
+        body = "\\resizebox{\\textwidth}{!}{%\n" + body + "}\n"
+    cap = caption.replace("%", "\\%").replace("_", "\\_")
+    return ("\\begin{table*}[t]\n\\centering\n" + body + f"\\caption{{{cap}}}\n"
+            f"\\label{{{label}}}\n\\end{{table*}}\n")
+
+
+def compact(df: pd.DataFrame, font_px: int = 11) -> Any:
+    """A pandas ``Styler`` of ``df`` with small type (wide tables fit a report page)."""
+    props = f"font-size: {font_px}px; padding: 2px 4px;"
+    return df.style.set_table_styles([{"selector": "td, th", "props": props}])

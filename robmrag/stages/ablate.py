@@ -1,0 +1,253 @@
+"""The ``ablate@<item>`` stages: Table 2's rows and the top-n / K sweeps, one item each.
+
+An item (``ablate.items``, see :mod:`robmrag.evaluate.ablate_config`) becomes a
+:class:`~robmrag.evaluate.method.MethodSpec` (retrieval switches, ``top_n``, ``refine_k``,
+generator), runs over a fixed, seeded subset of the test episodes (seen and unseen for the
+component and backbone rows, seen only for the sweeps) through
+:func:`robmrag.evaluate.runner.evaluate` (one row per episode, resumable), and writes
+
+- ``data/ablate/<item>/rows.jsonl``: the rows (behind the runner's fingerprint header);
+- ``data/ablate/<item>/summary.json``: what ran (item, spec, setting, split, subset, effective
+  ``top_n`` / ``k``, backends) or why it was skipped; the ``report`` stage reads these two files;
+- ``reports/metrics/ablate_<item>.json``: the summary plus :func:`robmrag.evaluate.metrics.summarize`.
+
+An item whose model is missing (no ``data/pretrain/model``, no adapter, no Qwen2-VL checkpoint
+given) is **skipped with a recorded reason**: an empty rows file, ``skipped`` in the summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from robmrag.evaluate.ablate_config import AblateItem, parse_item
+from robmrag.evaluate.method import MethodSpec
+from robmrag.evaluate.metrics import pooled, summarize
+from robmrag.evaluate.runner import evaluate, load_episodes
+
+#: Table 2's retrieval switches of each component row (overrides of the ``retrieval`` section)
+#: and its ``refine_k`` (``None``: ``refine.k``).
+COMPONENT_SPECS: dict[str, tuple[dict[str, Any], int | None]] = {
+    "no_retrieval": ({"enabled": False}, 0),
+    "text_cos": ({"use_imd": False}, 0),
+    "text_imd": ({"use_cosine": False}, 0),
+    "text_cos_imd": ({}, 0),
+    "full": ({}, None),
+}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one item runs.
+
+    Attributes:
+        item: The parsed item.
+        spec: The method (``None`` when skipped).
+        setting: ``zero_shot`` or ``all`` (a fine-tuned generator).
+        split: ``None`` (seen and unseen) or ``seen`` (the sweeps).
+        episodes_per_category: The subset size (``None``: every episode).
+        skipped: Why the item cannot run here, or ``None``.
+    """
+
+    item: AblateItem
+    spec: MethodSpec | None
+    setting: str
+    split: str | None
+    episodes_per_category: int | None
+    skipped: str | None = None
+
+
+@dataclass
+class AblateResult:
+    """What the stage produced.
+
+    Attributes:
+        summary: The item's summary (what ran, or why not).
+        rows: One row per episode (empty when skipped).
+        pooled: Seen / unseen / all pooled ASR at the smallest delta (empty when skipped).
+        metrics_path: The metrics JSON.
+    """
+
+    summary: dict
+    rows: pd.DataFrame
+    pooled: pd.DataFrame
+    metrics_path: Path
+
+
+def backbone_spec(P: Any, backbone: str, name: str, retrieval: dict[str, Any] | None = None,
+                  refine_k: int | None = None) -> tuple[MethodSpec | None, str, str | None]:
+    """The method of a generator backbone.
+
+    Args:
+        P: The validated params.
+        backbone: One of :data:`robmrag.evaluate.ablate_config.BACKBONES`.
+        name: The method's row label.
+        retrieval: Overrides of the ``retrieval`` section.
+        refine_k: Overrides ``refine.k``.
+
+    Returns:
+        ``(spec, setting, skipped)``: the spec (``None`` when it cannot run here), the setting
+        label (``zero_shot`` or ``all``) and the reason it was skipped (or ``None``).
+    """
+    data = Path(P.base.data_dir)
+    retrieval = dict(retrieval or {})
+    base_ckpt = P.evaluate.checkpoint or str(data / "pretrain" / "model")
+    if backbone == "transfer":
+        return MethodSpec(name, "transfer", retrieval, refine_k), "zero_shot", None
+    if backbone == "mllm":
+        if not Path(base_ckpt).exists():
+            return None, "zero_shot", (f"no MLLM checkpoint at {base_ckpt} (run the pretrain "
+                                       "stage, or set evaluate.checkpoint)")
+        return MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=base_ckpt), "zero_shot", None
+    if backbone == "mllm_lora":
+        adapter = data / "finetune" / "adapter"
+        if not Path(base_ckpt).exists():
+            return None, "all", f"no MLLM checkpoint at {base_ckpt} (run the pretrain stage)"
+        if not adapter.exists():
+            return None, "all", f"no LoRA adapter at {adapter} (run the finetune stage)"
+        return (MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=base_ckpt,
+                           adapter=str(adapter)), "all", None)
+    if backbone == "qwen2vl":
+        ckpt, adapter_s = P.ablate.qwen2vl_checkpoint, P.ablate.qwen2vl_adapter
+        setting = "all" if adapter_s else "zero_shot"
+        if not ckpt:
+            return None, setting, ("no local Qwen2-VL checkpoint given "
+                                   "(ablate.qwen2vl_checkpoint: null)")
+        if not Path(ckpt).exists():
+            return None, setting, f"ablate.qwen2vl_checkpoint {ckpt} does not exist"
+        if adapter_s and not Path(adapter_s).exists():
+            return None, setting, f"ablate.qwen2vl_adapter {adapter_s} does not exist"
+        return (MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=ckpt,
+                           adapter=adapter_s), setting, None)
+    raise ValueError(f"unknown backbone {backbone!r}")
+
+
+def plan_item(P: Any, name: str) -> Plan:
+    """The method, setting, split and subset of item ``name``."""
+    it = parse_item(name)
+    A = P.ablate
+    label = f"ablate-{it.name}"
+    if it.group == "components":
+        overrides, k = COMPONENT_SPECS[str(it.value)]
+        bb = A.components_backbone
+        if it.value == "no_retrieval" and bb == "transfer":
+            bb = "mllm"  # the transfer generator cannot run without a reference
+        spec, setting, skipped = backbone_spec(P, bb, label, overrides, k)
+        return Plan(it, spec, setting, None, A.episodes_per_category, skipped)
+    if it.group == "backbones":
+        spec, setting, skipped = backbone_spec(P, str(it.value), label)
+        return Plan(it, spec, setting, None, A.episodes_per_category, skipped)
+    if it.group == "top_n":
+        spec, setting, skipped = backbone_spec(P, A.sweep_backbone, label, {"top_n": it.value})
+    else:
+        n_off = len(P.refine.offsets)
+        if int(it.value) > n_off:
+            raise ValueError(f"ablate item {name}: K={it.value} but refine.offsets lists only "
+                             f"{n_off} offsets")
+        spec, setting, skipped = backbone_spec(P, A.sweep_backbone, label,
+                                               refine_k=int(it.value))
+    return Plan(it, spec, setting, "seen", A.sweep_episodes_per_category, skipped)
+
+
+def subset_episodes(episodes: list[dict], per_category: int | None, seed: int,
+                    categories: tuple[str, ...] = ()) -> list[dict]:
+    """A fixed, seeded subset: ``per_category`` episodes of each category (all when ``None``).
+
+    Each category draws from its own generator (seeded by ``seed`` and the category name), so
+    one category's episodes do not change another's draw. The result is in the RobMRAG category
+    order, episodes sorted by id.
+    """
+    from robmrag.assets.categories import category_names
+
+    keep = set(categories) if categories else None
+    out: list[dict] = []
+    for cat in category_names():
+        if keep is not None and cat not in keep:
+            continue
+        eps = sorted((e for e in episodes if e["category"] == cat), key=lambda e: e["episode_id"])
+        if per_category is not None and len(eps) > per_category:
+            rng = np.random.default_rng([seed, zlib.crc32(cat.encode())])
+            idx = sorted(rng.choice(len(eps), size=per_category, replace=False).tolist())
+            eps = [eps[i] for i in idx]
+        out.extend(eps)
+    return out
+
+
+def model_hash(spec: MethodSpec | None) -> str:
+    """Content hash of the spec's checkpoint and adapter folders ('' for the transfer generator).
+
+    Part of the rows' fingerprint, so that a re-trained model re-runs its items instead of
+    resuming from rows of the old one.
+    """
+    if spec is None:
+        return ""
+    h = hashlib.sha256()
+    for folder in (spec.checkpoint, spec.adapter):
+        if not folder:
+            continue
+        root = Path(folder)
+        for f in sorted(p for p in root.rglob("*") if p.is_file()):
+            h.update(str(f.relative_to(root)).encode())
+            h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()[:16]
+
+
+def effective_values(P: Any, spec: MethodSpec | None) -> dict[str, Any]:
+    """The ``top_n``, ``k`` and retrieval switches an item actually runs with."""
+    rcfg = P.retrieval
+    if spec is not None and spec.retrieval:
+        rcfg = dataclasses.replace(rcfg, **spec.retrieval)
+    k = P.refine.k if spec is None or spec.refine_k is None else spec.refine_k
+    return {"top_n": rcfg.top_n, "k": k, "switches": rcfg.switches()}
+
+
+def run_ablate(P: Any, item: str) -> AblateResult:
+    """Run one ablation item and write its rows, summary and metrics."""
+    if item not in P.ablate.items:
+        raise ValueError(f"ablate item {item!r} is not in ablate.items {list(P.ablate.items)}")
+    plan = plan_item(P, item)
+    data = Path(P.base.data_dir)
+    out = data / "ablate" / item
+    out.mkdir(parents=True, exist_ok=True)
+    eps = subset_episodes(load_episodes(data, plan.split), plan.episodes_per_category,
+                          P.ablate.subset_seed, P.ablate.categories)
+    summary: dict[str, Any] = {
+        "item": item, "group": plan.item.group, "value": plan.item.value,
+        "setting": plan.setting, "split": plan.split or "seen+unseen",
+        "episodes_per_category": plan.episodes_per_category,
+        "categories": list(P.ablate.categories) or "all", "subset_seed": P.ablate.subset_seed,
+        "n_episodes_planned": len(eps), "profile": P.base.profile,
+        "spec": None if plan.spec is None else dataclasses.asdict(plan.spec),
+        "generator": None if plan.spec is None else plan.spec.generator,
+        **effective_values(P, plan.spec), "skipped": plan.skipped,
+    }
+    if plan.spec is None:
+        print(f"ablate@{item}: skipped: {plan.skipped}")
+        (out / "rows.jsonl").write_text(json.dumps({"fingerprint": None,
+                                                    "skipped": plan.skipped}) + "\n")
+        rows = pd.DataFrame()
+    else:
+        rows = evaluate(P, plan.spec, eps, out, plan.setting, workers=P.ablate.workers,
+                        extra_fingerprint=":".join(
+                            x for x in (f"ablate:{item}", model_hash(plan.spec)) if x))
+    summary["n_episodes"] = int(len(rows))
+    summary["backends"] = rows.backends.iloc[0] if "backends" in rows and len(rows) else {}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True,
+                                                 default=str) + "\n")
+    metrics = dict(summary)
+    if len(rows):
+        metrics.update(summarize(rows, P.rollout.deltas, n_boot=P.ablate.n_boot))
+    mpath = Path("reports/metrics") / f"ablate_{item}.json"
+    mpath.parent.mkdir(parents=True, exist_ok=True)
+    mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
+    pool = (pd.DataFrame(pooled(rows, min(P.rollout.deltas), n_boot=P.ablate.n_boot)).T
+            if len(rows) else pd.DataFrame())
+    return AblateResult(summary=summary, rows=rows, pooled=pool, metrics_path=mpath)

@@ -1,0 +1,269 @@
+"""The ``finetune`` stage: LoRA fine-tuning of the pretrained MLLM with ``L = L_MLM + L_pose``.
+
+1. The training data: for every train simulation record of the KB as the target, its best
+   retrieved reference of the same object name from another instance, drawn and prompted as at
+   test time (:func:`robmrag.generate.datasets.finetune_examples`; the exact rules, including the
+   skipped refinement, are in that module's docstring).
+2. The model: ``<data_dir>/pretrain/model`` (or ``generator.checkpoint``), LoRA adapters on
+   ``finetune.target_modules`` and a new pose head; only these train
+   (:func:`robmrag.generate.train.finetune_lora`).
+3. The adapter and the pose head are saved to ``<data_dir>/finetune/adapter``
+   (:func:`robmrag.generate.train.save_finetuned`), loaded by
+   ``load_mllm(<data_dir>/pretrain/model, adapter=<data_dir>/finetune/adapter)``.
+
+Writes ``<data_dir>/finetune/{adapter/, log.csv, references.jsonl}``,
+``reports/metrics/finetune.json`` (times, peak RSS, final losses, sample counts, a train-set
+probe) and ``reports/figures/finetune_losses.png`` (the pretraining curve, ``L_MLM`` and
+``L_pose`` with its two terms).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from robmrag.progress import Progress
+from robmrag.stages.pretrain import peak_rss_mib, training_records
+
+METRICS_PATH = Path("reports/metrics/finetune.json")
+FIGURE_PATH = Path("reports/figures/finetune_losses.png")
+#: Training samples the train-set probe answers greedily.
+PROBE_SAMPLES = 16
+
+
+@dataclass
+class FinetuneResult:
+    """What the stage produced.
+
+    Attributes:
+        log: One row per logged step (``loss, loss_mlm, loss_pose, loss_point, loss_dir, ...``).
+        metrics: The metrics written to ``reports/metrics/finetune.json``.
+        adapter_dir: The adapter folder.
+        figure_path: The training-curve figure.
+    """
+
+    log: pd.DataFrame
+    metrics: dict[str, Any]
+    adapter_dir: Path
+    figure_path: Path
+
+
+def base_checkpoint(P: Any) -> Path:
+    """The checkpoint LoRA starts from: ``generator.checkpoint`` or ``<data_dir>/pretrain/model``.
+
+    Raises:
+        FileNotFoundError: The pretrain stage has not run.
+    """
+    if P.generator.checkpoint is not None:
+        return Path(P.generator.checkpoint)
+    p = Path(P.base.data_dir) / "pretrain" / "model"
+    if not (p / "config.json").is_file():
+        raise FileNotFoundError(f"no pretrained model at {p}: run the pretrain stage first "
+                                "(dvc repro pretrain, or python -m robmrag.nb pretrain)")
+    return p
+
+
+def probe_pose(bundle: Any, P: Any, examples: Sequence[Any], n: int) -> dict[str, Any]:
+    """Greedy answers on ``n`` training samples: parse rate and contact errors (train fit).
+
+    Errors are Euclidean in normalised ``(row, col)`` units (1 = the image side), for the parsed
+    answer, the pose head and, as a baseline, copying the reference contact.
+    """
+    from robmrag.generate.mllm import MLLMGenerator
+
+    gen = MLLMGenerator(dataclasses.replace(P.generator, checkpoint=None, adapter=None),
+                        bundle=bundle)
+    sel = list(examples[: min(n, len(examples))])
+    res = gen.generate_batch([ex.input for ex in sel])
+    parsed, head, copy, samples = [], [], [], []
+    for ex, r in zip(sel, res, strict=True):
+        h, w = ex.input.size
+        t = np.array([ex.target.contact_px[0] / h, ex.target.contact_px[1] / w])
+        if r.parse.ok and r.action is not None:
+            parsed.append(float(np.linalg.norm(np.array([r.action.contact_px[0] / h,
+                                                         r.action.contact_px[1] / w]) - t)))
+        if r.head_action is not None:
+            head.append(float(np.linalg.norm(np.array([r.head_action.contact_px[0] / h,
+                                                       r.head_action.contact_px[1] / w]) - t)))
+        if ex.input.reference_contact is not None:
+            copy.append(float(np.linalg.norm(np.array(ex.input.reference_contact) - t)))
+        if len(samples) < 4:
+            samples.append({"output": r.text, "target": [round(float(x), 3) for x in t]})
+
+    def mean(v: list[float]) -> float | None:
+        return float(np.mean(v)) if v else None
+
+    return {"n": len(sel), "parse_rate": len(parsed) / max(len(sel), 1),
+            "contact_err_answer": mean(parsed), "contact_err_pose_head": mean(head),
+            "contact_err_copy_reference": mean(copy), "samples": samples}
+
+
+def losses_figure(log: pd.DataFrame, pre_log: pd.DataFrame | None, batch_size: int,
+                  path: Path) -> Path:
+    """Pretraining loss, ``L_MLM`` and ``L_pose`` (``lambda1 L_point + lambda2 L_dir``) curves.
+
+    ``L_pose`` is plotted on the steps that had a plain (not masked-number) sample only (it is
+    0 by definition on the others).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 3.8), dpi=110)
+
+    def curve(ax: Any, x: pd.Series, y: pd.Series, color: str, label: str, raw: bool = True,
+              style: str = "-") -> None:
+        w = max(1, len(y) // 25)
+        if raw:
+            ax.plot(x, y, lw=0.6, alpha=0.35, color=color)
+        ax.plot(x, y.rolling(w, min_periods=1).mean(), style, color=color, lw=1.6,
+                label=f"{label} (mean {w})")
+
+    ax = axes[0]
+    if pre_log is not None and len(pre_log):
+        curve(ax, pre_log.step, pre_log.loss, "tab:gray", "pretrain CE")
+        ax.set_yscale("log")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no pretraining log", ha="center", va="center", transform=ax.transAxes)
+    ax.set_title("1. generic pretraining (naming, affordance)", fontsize=9)
+    ax.set_ylabel("nats")
+    ax = axes[1]
+    curve(ax, log.step, log.loss_mlm, "tab:blue", "L_MLM")
+    ax.set_yscale("log")
+    ax.set_title("2. LoRA fine-tuning: L_MLM (weighted answer CE)", fontsize=9)
+    ax.legend(fontsize=8)
+    ax = axes[2]
+    plain = log[log.n_mlm < batch_size]
+    curve(ax, plain.step, plain.loss_point, "tab:orange", "L_point")
+    curve(ax, plain.step, plain.loss_dir, "tab:purple", "L_dir", raw=False, style=":")
+    curve(ax, plain.step, plain.loss_pose, "tab:red", "L_pose")
+    ax.set_yscale("log")
+    ax.set_title("2. LoRA: L_pose = l1 L_point + l2 L_dir (L_dir under L_pose)", fontsize=9)
+    ax.legend(fontsize=8)
+    for ax in axes:
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def run_finetune(P: Any) -> FinetuneResult:
+    """LoRA fine-tune the pretrained MLLM on the KB's pose samples; save adapter + pose head.
+
+    Args:
+        P: The validated :class:`robmrag.config.Params`.
+
+    Returns:
+        The log, the metrics, the adapter folder and the figure.
+    """
+    import torch
+
+    from robmrag.generate.config import FinetuneConfig
+    from robmrag.generate.datasets import finetune_examples
+    from robmrag.generate.embedded import count_parameters
+    from robmrag.generate.mllm import load_mllm
+    from robmrag.generate.train import finetune_lora, save_finetuned
+
+    t_start = time.perf_counter()
+    cfg: FinetuneConfig = P.finetune
+    data = Path(P.base.data_dir)
+    out = data / "finetune"
+    adapter_dir = out / "adapter"
+    ckpt = base_checkpoint(P)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+
+    kb, recs = training_records(P)
+    t0 = time.perf_counter()
+    prog = Progress(len(recs), "finetune samples (targets)", interval=15.0, unit="target")
+    fd = finetune_examples(kb, recs, P.retrieval, cfg, progress=prog)
+    t_data = time.perf_counter() - t0
+    summary = fd.summary()
+    if not fd.examples:
+        raise ValueError(f"no fine-tuning sample: no train sim record of {data / 'kb'} has a "
+                         "record of another instance with its object name (set "
+                         "finetune.same_instance_fallback for a one-instance KB)")
+    with (out / "references.jsonl").open("w") as f:
+        for p in fd.picks:
+            f.write(json.dumps(dataclasses.asdict(p)) + "\n")
+    print(f"finetune: {summary['n_examples']} samples from {len(recs)} train sim records "
+          f"({summary}) in {t_data:.1f}s", flush=True)
+
+    t0 = time.perf_counter()
+    bundle = load_mllm(ckpt, device=P.generator.device, dtype=P.generator.dtype,
+                       attn_implementation=P.generator.attn_implementation)
+    t_load = time.perf_counter() - t0
+    seed = P.base.seed * 1000 + cfg.seed
+    prog = Progress(cfg.steps, "finetune steps", interval=15.0, unit="step")
+    t0 = time.perf_counter()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        rows = finetune_lora(
+            bundle, fd.examples, dataclasses.replace(cfg, seed=seed), log_csv=out / "log.csv",
+            on_step=lambda s, r: prog.update(
+                extra=f"L_MLM {r['loss_mlm']:.3f} L_pose {r['loss_pose']:.3f}"))
+    t_train = time.perf_counter() - t0
+    save_finetuned(bundle, adapter_dir)
+    assert bundle.pose_head is not None
+    n_train = (count_parameters(bundle.model, trainable_only=True)
+               + count_parameters(bundle.pose_head, trainable_only=True))
+    n_all = count_parameters(bundle.model)
+
+    t0 = time.perf_counter()
+    probe = probe_pose(bundle, P, fd.examples, PROBE_SAMPLES)
+    t_probe = time.perf_counter() - t0
+    log = pd.DataFrame(rows)
+    k = max(1, len(log) // 10)
+    plain = log[log.n_mlm < cfg.batch_size]
+    pre_csv = data / "pretrain" / "log.csv"
+    pre_log = pd.read_csv(pre_csv) if pre_csv.is_file() else None
+    metrics = {
+        "profile": P.base.profile,
+        "checkpoint": str(ckpt),
+        "adapter": str(adapter_dir),
+        "data": {**summary, "n_records": len(recs)},
+        "parameters": n_all, "trainable_parameters": n_train,
+        "target_modules": list(cfg.target_modules),
+        "steps": cfg.steps, "batch_size": cfg.batch_size,
+        "loss_final": float(log.loss.iloc[-1]),
+        "loss_mlm_first": float(log.loss_mlm.iloc[0]),
+        "loss_mlm_final_mean_last10pct": float(log.loss_mlm.iloc[-k:].mean()),
+        "loss_pose_first": float(plain.loss_pose.iloc[0]) if len(plain) else None,
+        "loss_pose_final_mean_last10pct": (float(plain.loss_pose.iloc[-max(1, len(plain) // 10):]
+                                                 .mean()) if len(plain) else None),
+        "loss_point_final_mean_last10pct": (float(plain.loss_point.iloc[-max(1, len(plain) // 10):]
+                                                  .mean()) if len(plain) else None),
+        "loss_dir_final_mean_last10pct": (float(plain.loss_dir.iloc[-max(1, len(plain) // 10):]
+                                                .mean()) if len(plain) else None),
+        "train_probe": probe,
+        "seconds": {"data": round(t_data, 2), "load": round(t_load, 2),
+                    "train": round(t_train, 2), "probe": round(t_probe, 2),
+                    "total": round(time.perf_counter() - t_start, 2)},
+        "seconds_per_step": round(t_train / cfg.steps, 4),
+        "peak_rss_mib": round(peak_rss_mib(), 1),
+        "torch_threads": torch.get_num_threads(),
+        "config": dataclasses.asdict(cfg),
+    }
+    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
+    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
+    fig = losses_figure(log, pre_log, cfg.batch_size, FIGURE_PATH)
+    print(f"finetune: done in {metrics['seconds']['total']:.0f}s, L_MLM "
+          f"{metrics['loss_mlm_first']:.3f} -> {metrics['loss_mlm_final_mean_last10pct']:.3f}, "
+          f"L_pose {metrics['loss_pose_first']} -> {metrics['loss_pose_final_mean_last10pct']}, "
+          f"peak RSS {metrics['peak_rss_mib']:.0f} MiB", flush=True)
+    return FinetuneResult(log, metrics, adapter_dir, fig)

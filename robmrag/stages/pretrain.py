@@ -1,0 +1,280 @@
+"""The ``pretrain`` stage: the embedded MLLM learns images and words from the KB, never a pose.
+
+1. The training data: the KB's simulation records of train instances
+   (:func:`robmrag.generate.datasets.train_sim_records`) turned into object-naming and
+   point-affordance questions (:func:`robmrag.generate.datasets.pretrain_examples`; the exact
+   rules are in that module's docstring).
+2. The model: a byte-level BPE tokenizer trained on the project's prompt/answer corpus plus the
+   KB's instructions and object names, and a randomly initialised Qwen2-VL-class model of
+   ``pretrain.model_size`` (:func:`robmrag.generate.embedded.build_embedded`).
+3. :func:`robmrag.generate.train.pretrain` (every MLLM weight; token cross-entropy of the
+   answer), then the checkpoint is saved to ``<data_dir>/pretrain/model`` **without a pose
+   head** (the model has never seen a pose; the ``finetune`` stage creates the head), loadable
+   by :func:`robmrag.generate.mllm.load_mllm`.
+
+Writes ``<data_dir>/pretrain/{model/, log.csv, data.json}``, ``reports/metrics/pretrain.json``
+(times, peak RSS, losses, data counts, a train-set probe) and
+``reports/figures/pretrain_loss.png``.
+
+With ``generator.checkpoint`` set (a real, already pretrained Qwen2-VL-class checkpoint) the
+stage trains nothing: it writes a note in ``<data_dir>/pretrain/model/SKIPPED.txt`` and metrics
+saying so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import resource
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from robmrag.progress import Progress
+
+METRICS_PATH = Path("reports/metrics/pretrain.json")
+FIGURE_PATH = Path("reports/figures/pretrain_loss.png")
+#: Training examples the train-set probe answers greedily.
+PROBE_EXAMPLES = 64
+
+
+@dataclass
+class PretrainResult:
+    """What the stage produced.
+
+    Attributes:
+        log: One row per logged step (``step, loss, lr, seconds, ...``); empty when skipped.
+        metrics: The metrics written to ``reports/metrics/pretrain.json``.
+        model_dir: The checkpoint folder.
+        figure_path: The loss-curve figure.
+    """
+
+    log: pd.DataFrame
+    metrics: dict[str, Any]
+    model_dir: Path
+    figure_path: Path
+
+
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process in MiB (``ru_maxrss``; KiB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def training_records(P: Any) -> tuple[Any, list[Any]]:
+    """The KB and its train simulation records (no test instance, checked against the test set).
+
+    Returns:
+        ``(kb, records)``.
+    """
+    import robmrag.kb
+    from robmrag.generate.datasets import (
+        episode_instance_keys,
+        load_library_index,
+        train_sim_records,
+    )
+
+    data = Path(P.base.data_dir)
+    kb = robmrag.kb.load(data / "kb")
+    eps_path = data / "testset" / "episodes.jsonl"
+    test_keys: set[str] = set()
+    if eps_path.is_file():
+        test_keys = episode_instance_keys(
+            [json.loads(x) for x in eps_path.read_text().splitlines() if x.strip()])
+    recs = train_sim_records(kb, load_library_index(data), sorted(test_keys))
+    if not recs:
+        raise ValueError(f"{data / 'kb'} holds no simulation record of a train instance: "
+                         "build the KB first (dvc repro kb)")
+    return kb, recs
+
+
+def tokenizer_corpus(records: Sequence[Any], n_prompts: int, seed: int) -> list[str]:
+    """The project's prompt/answer corpus plus the records' instructions and object names."""
+    from robmrag.generate.embedded import default_corpus
+
+    texts = default_corpus(n_prompts=n_prompts, seed=seed)
+    texts += sorted({r.instruction for r in records} | {r.object_name for r in records})
+    return texts
+
+
+def probe_qa(bundle: Any, examples: Sequence[Any], n: int, seed: int) -> dict[str, Any]:
+    """Greedy answers of ``n`` training questions: exact-match accuracy by kind (train fit).
+
+    Args:
+        bundle: The MLLM.
+        examples: :class:`~robmrag.generate.train.QAExample` items.
+        n: Questions asked (drawn without replacement).
+        seed: Seed of the draw.
+
+    Returns:
+        ``{kind: {"n", "accuracy"}}`` plus a few ``samples`` (question tail, answer, output).
+    """
+    import torch
+
+    from robmrag.generate.mllm import collate, encode_prompt, model_dtype, model_inputs
+
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(examples), size=min(n, len(examples)), replace=False)
+    tok = bundle.tokenizer
+    hits: dict[str, list[bool]] = {}
+    samples = []
+    for i in idx:
+        q = examples[int(i)]
+        enc = encode_prompt(bundle.processor, q.question, q.images, bundle.image_side)
+        batch = collate([enc], int(tok.pad_token_id), "left")
+        with torch.inference_mode():
+            out = bundle.model.generate(**model_inputs(batch, bundle.device,
+                                                       model_dtype(bundle.model)),
+                                        max_new_tokens=8, do_sample=False)
+        text = tok.decode(out[0, batch["input_ids"].shape[1]:], skip_special_tokens=True)
+        ok = text.strip().lower() == q.answer.strip().lower()
+        hits.setdefault(q.kind, []).append(ok)
+        if len(samples) < 6:
+            samples.append({"question": q.question[-70:], "answer": q.answer,
+                            "output": text.strip()})
+    out_d: dict[str, Any] = {k: {"n": len(v), "accuracy": float(np.mean(v))}
+                             for k, v in hits.items()}
+    out_d["samples"] = samples
+    return out_d
+
+
+def loss_figure(log: pd.DataFrame, path: Path, title: str) -> Path:
+    """The pretraining loss curve (raw and a rolling mean)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=110)
+    if len(log):
+        w = max(1, len(log) // 25)
+        ax.plot(log.step, log.loss, lw=0.6, alpha=0.4, color="tab:blue", label="per step")
+        ax.plot(log.step, log.loss.rolling(w, min_periods=1).mean(), color="tab:blue",
+                label=f"rolling mean ({w})")
+        ax.set_yscale("log")
+        ax.legend()
+    else:
+        ax.text(0.5, 0.5, "pretraining skipped", ha="center", va="center",
+                transform=ax.transAxes)
+    ax.set_xlabel("step")
+    ax.set_ylabel("token cross-entropy (nats)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _write_metrics(metrics: dict[str, Any]) -> None:
+    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
+    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def run_pretrain(P: Any) -> PretrainResult:
+    """Build the embedded MLLM and pretrain it on the KB's naming and affordance questions.
+
+    Args:
+        P: The validated :class:`robmrag.config.Params`.
+
+    Returns:
+        The log, the metrics, the checkpoint folder and the figure.
+    """
+    import torch
+
+    from robmrag.generate.datasets import pretrain_examples, pretrain_summary
+    from robmrag.generate.embedded import build_embedded, count_parameters
+    from robmrag.generate.mllm import resolve_device
+    from robmrag.generate.train import pretrain
+
+    t_start = time.perf_counter()
+    cfg = P.pretrain
+    out = Path(P.base.data_dir) / "pretrain"
+    model_dir = out / "model"
+    if out.exists():
+        shutil.rmtree(out)
+    model_dir.mkdir(parents=True)
+    if P.generator.checkpoint is not None:
+        (model_dir / "SKIPPED.txt").write_text(
+            f"generator.checkpoint = {P.generator.checkpoint}: a pretrained checkpoint is used "
+            "as is; the embedded model was not built.\n")
+        metrics = {"skipped": True, "checkpoint": P.generator.checkpoint,
+                   "profile": P.base.profile}
+        _write_metrics(metrics)
+        fig = loss_figure(pd.DataFrame(), FIGURE_PATH, "pretrain: skipped")
+        return PretrainResult(pd.DataFrame(), metrics, model_dir, fig)
+
+    seed = P.base.seed * 1000 + cfg.seed
+    kb, recs = training_records(P)
+    t0 = time.perf_counter()
+    examples = pretrain_examples(kb, recs, cfg, seed=seed)
+    summary = pretrain_summary(examples)
+    t_data = time.perf_counter() - t0
+    print(f"pretrain: {summary['n_examples']} questions from {len(recs)} train sim records "
+          f"({summary}) in {t_data:.1f}s", flush=True)
+    (out / "data.json").write_text(json.dumps({
+        **summary, "records": [r.record_id for r in recs],
+        "rules": "robmrag.generate.datasets (module docstring)",
+    }, indent=1) + "\n")
+
+    t0 = time.perf_counter()
+    bundle = build_embedded(None, size=cfg.model_size, image_side=cfg.image_side,
+                            corpus_texts=tokenizer_corpus(recs, cfg.corpus_prompts, seed),
+                            vocab_size=cfg.vocab_size, seed=seed)
+    bundle.pose_head = None  # the pretrained model has never seen a pose: no head
+    dev = resolve_device(P.generator.device)
+    bundle.model = bundle.model.to(dev)
+    t_build = time.perf_counter() - t0
+    n_params = count_parameters(bundle.model)
+    print(f"pretrain: embedded model {cfg.model_size} ({n_params:,} parameters, "
+          f"{len(bundle.tokenizer)} tokens, {cfg.image_side}px images) on {dev}, "
+          f"torch threads {torch.get_num_threads()}", flush=True)
+
+    prog = Progress(cfg.steps, "pretrain steps", interval=15.0, unit="step")
+    t0 = time.perf_counter()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        rows = pretrain(bundle, examples, cfg, log_csv=out / "log.csv",
+                        on_step=lambda s, r: prog.update(extra=f"loss {r['loss']:.3f}"))
+    t_train = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    probe = probe_qa(bundle, examples, PROBE_EXAMPLES, seed)
+    t_probe = time.perf_counter() - t0
+    bundle.meta = {**bundle.meta, "pretrain": {**bundle.meta.get("pretrain", {}), **summary,
+                                                "base_seed": P.base.seed}}
+    bundle.save(model_dir)
+    log = pd.DataFrame(rows)
+    tail = log.loss.iloc[-max(1, len(log) // 10):]
+    metrics = {
+        "skipped": False,
+        "profile": P.base.profile,
+        "model": {"size": cfg.model_size, "parameters": n_params, "image_side": cfg.image_side,
+                  "vocab": len(bundle.tokenizer), "device": str(dev)},
+        "data": {**summary, "n_records": len(recs)},
+        "steps": cfg.steps, "batch_size": cfg.batch_size,
+        "loss_first": float(log.loss.iloc[0]), "loss_final": float(log.loss.iloc[-1]),
+        "loss_final_mean_last10pct": float(tail.mean()),
+        "train_probe": probe,
+        "seconds": {"data": round(t_data, 2), "build": round(t_build, 2),
+                    "train": round(t_train, 2), "probe": round(t_probe, 2),
+                    "total": round(time.perf_counter() - t_start, 2)},
+        "seconds_per_step": round(t_train / cfg.steps, 4),
+        "peak_rss_mib": round(peak_rss_mib(), 1),
+        "torch_threads": torch.get_num_threads(),
+        "config": dataclasses.asdict(cfg),
+    }
+    _write_metrics(metrics)
+    fig = loss_figure(log, FIGURE_PATH,
+                      f"pretrain ({cfg.model_size}, {summary['n_examples']} questions, "
+                      f"{cfg.steps} steps x {cfg.batch_size})")
+    print(f"pretrain: done in {metrics['seconds']['total']:.0f}s, loss "
+          f"{metrics['loss_first']:.3f} -> {metrics['loss_final_mean_last10pct']:.3f}, "
+          f"peak RSS {metrics['peak_rss_mib']:.0f} MiB", flush=True)
+    return PretrainResult(log, metrics, model_dir, fig)

@@ -1,0 +1,210 @@
+"""The ``report`` stage: the paper's Table 1, Table 2, the top-n / K figure, the qualitative figures.
+
+Reads ONLY data files: ``data/evaluate/<setting>/rows.jsonl`` for each setting present,
+``data/ablate/<item>/{rows.jsonl,summary.json}`` for each of ``ablate.items``, the paper's numbers
+(``report.paper_results``) and the PNGs other stages wrote under ``reports/figures/``. Writes
+
+- ``reports/tables/table1.{md,tex,csv}``: per-category ASR of every setting present (30 columns in
+  the RobMRAG order), seen / unseen averages both ways, ``n`` per category, bootstrap intervals of
+  the averages (``table1_averages.csv``), the paper's rows beside ours;
+- ``reports/tables/table2.{md,tex,csv}``: component and backbone rows, measured and the paper's;
+- ``reports/tables/sweeps.{md,tex,csv}`` and ``reports/figures/ablation_topn_k.png``;
+- ``reports/metrics/report.json``: the headline averages.
+
+The runner renders the executed report notebook to ``reports/report.html``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from robmrag.evaluate.config import SETTINGS
+from robmrag.report import figures, tables
+
+TABLES = Path("reports/tables")
+FIGURES = Path("reports/figures")
+#: The figure this stage writes (left out of the qualitative figures).
+SWEEP_FIGURE = FIGURES / "ablation_topn_k.png"
+#: Qualitative figures of other stages, in report order (others follow by name).
+FIGURE_ORDER = ("assets_gallery", "testset_samples", "kb_browser", "retrieval_priorities",
+                "refinement_example")
+
+
+@dataclass
+class ReportResult:
+    """What the stage produced (frames for the notebook's displays).
+
+    Attributes:
+        header: One paragraph: profile, denominator, delta, what was found.
+        table1: :func:`robmrag.report.tables.table1`'s frame (numeric).
+        table1_seen: Display strings of the seen block.
+        table1_unseen: Display strings of the unseen block.
+        averages: Averages both ways with intervals (display strings).
+        table2: Table 2 for display (:func:`robmrag.report.tables.format_table2`).
+        sweeps: The sweep rows (display strings).
+        backends: Every backend and which runs used it.
+        references: Reference sources per run (which KB source gave the reference).
+        figure: The top-n / K figure.
+        qualitative: The other stages' figures found.
+        written: Every file written.
+    """
+
+    header: str
+    table1: pd.DataFrame
+    table1_seen: pd.DataFrame
+    table1_unseen: pd.DataFrame
+    averages: pd.DataFrame
+    table2: pd.DataFrame
+    sweeps: pd.DataFrame
+    backends: pd.DataFrame
+    references: pd.DataFrame
+    figure: Path
+    qualitative: list[Path] = field(default_factory=list)
+    written: list[Path] = field(default_factory=list)
+
+
+def qualitative_figures(folder: Path = FIGURES) -> list[Path]:
+    """The PNGs under ``folder`` other than the sweep figure, in :data:`FIGURE_ORDER` first."""
+    pngs = [p for p in sorted(folder.glob("*.png")) if p.name != SWEEP_FIGURE.name]
+    rank = {n: i for i, n in enumerate(FIGURE_ORDER)}
+    return sorted(pngs, key=lambda p: (rank.get(p.stem, len(rank)), p.name))
+
+
+def _backend_lines(df: pd.DataFrame) -> str:
+    if len(df) == 0:
+        return "Backends: (no rows)\n"
+    return "Backends (from the rows' `backends` field):\n\n" + "\n".join(
+        f"- **{r.slot}**: {r.backend} — used by {r['used by']}" for _, r in df.iterrows()) + "\n"
+
+
+def _write(path: Path, text: str, written: list[Path]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    written.append(path)
+
+
+def run_report(P: Any) -> ReportResult:
+    """Build every table and figure from the data files and write them."""
+    R = P.report
+    data = Path(P.base.data_dir)
+    strict = R.denominator == "strict"
+    seed = P.base.seed
+    paper = tables.load_paper(R.paper_results)
+    settings = {s: tables.read_rows(data / "evaluate" / s / "rows.jsonl") for s in SETTINGS}
+    settings = {s: r for s, r in settings.items() if len(r)}
+    runs = [tables.load_ablation(data / "ablate" / it, it) for it in P.ablate.items]
+    test_file = data / "testset" / "episodes.jsonl"
+    n_test = len(test_file.read_text().splitlines()) if test_file.exists() else None
+    incomplete = {s: f"{len(r)} of {n_test} test episodes" for s, r in settings.items()
+                  if s != "local" and n_test is not None and len(r) < n_test}
+    written: list[Path] = []
+    den = ("strict denominator: every test episode, crashes and unparseable answers are failures"
+           if strict else "compatible denominator: executed pulls only")
+    header = (f"Profile **{P.base.profile}**; ASR (%) at delta = {R.delta:g}, {den}. "
+              f"Evaluation settings found: {', '.join(settings) or 'none'}. "
+              f"Ablation items: {sum(len(r.rows) > 0 for r in runs)} of {len(runs)} ran "
+              f"({sum(int(len(r.rows)) for r in runs)} episode rows). "
+              + "".join(f"**INCOMPLETE: evaluate@{s} has {v}.** " for s, v in incomplete.items())
+              + "The paper's numbers are "
+              "separate rows marked \"reported in the paper\"; they were measured on "
+              "PartNet-Mobility with Qwen2-VL-7B, ours on this profile's assets and backends.")
+
+    # ---- Table 1
+    t1 = tables.table1(settings, paper, R.delta, strict, R.n_boot, seed)
+    avg = tables.averages_table(settings, R.delta, strict, R.n_boot, seed, paper)
+    seen_t, unseen_t = tables.format_table1(t1, "seen"), tables.format_table1(t1, "unseen")
+    n_line = "; ".join(
+        f"{s}: {len(r)} episodes ({int((r.split == 'seen').sum())} seen, "
+        f"{int((r.split == 'unseen').sum())} unseen)"
+        + (f", INCOMPLETE ({incomplete[s]})" if s in incomplete else "")
+        for s, r in settings.items()) or "none"
+    src = {f"evaluate@{s}": r for s, r in settings.items()}
+    b1 = tables.backends_table(src)
+    cap1 = (f"Table 1: per-category ASR (%), {P.base.profile} profile, delta {R.delta:g}, "
+            f"{R.denominator} denominator. Measured: {n_line}. Paper rows: reported in the paper "
+            "(Qwen2-VL-7B on PartNet-Mobility; columns mapped in the RobMRAG order).")
+    md1 = (f"# Table 1: ASR per category\n\n{cap1}\n\n## Test seen split\n\n"
+           + tables.to_markdown(seen_t) + "\n\n## Test unseen split\n\n"
+           + tables.to_markdown(unseen_t)
+           + "\n\n## Averages, both ways, with stratified bootstrap 95% intervals\n\n"
+           + tables.to_markdown(avg, index=False) + "\n\n" + _backend_lines(b1))
+    _write(TABLES / "table1.md", md1, written)
+    _write(TABLES / "table1.tex",
+           tables.to_latex(seen_t, cap1 + " Seen split.", "tab:results-seen", resize=True)
+           + tables.to_latex(unseen_t, cap1 + " Unseen split.", "tab:results-unseen",
+                             resize=True)
+           + tables.to_latex(avg, "Table 1 averages with bootstrap 95% intervals.",
+                             "tab:results-avg", index=False), written)
+    _write(TABLES / "table1.csv", t1.to_csv(), written)
+    _write(TABLES / "table1_averages.csv", avg.to_csv(index=False), written)
+
+    # ---- Table 2
+    A = P.ablate
+    t2 = tables.table2(runs, paper, R.delta, strict, R.n_boot, seed)
+    comp_runs = {f"ablate@{r.item}": r.rows for r in runs
+                 if r.summary.get("group") in ("components", "backbones")}
+    b2 = tables.backends_table(comp_runs)
+    cap2 = (f"Table 2: ablations, ASR (%), {P.base.profile} profile, delta {R.delta:g}, "
+            f"{R.denominator} denominator; measured on a seeded subset of "
+            f"{A.episodes_per_category or 'all'} test episodes per category "
+            f"(seed {A.subset_seed}{', categories ' + ', '.join(A.categories) if A.categories else ''}); "
+            f"component rows with the {A.components_backbone} generator (w/o retrieval: the MLLM). "
+            "Paper rows: reported in the paper (components zero-shot, backbones All setting).")
+    t2_show = tables.format_table2(t2)
+    md2 = (f"# Table 2: ablations\n\n{cap2}\n\n" + tables.to_markdown(t2_show, index=False)
+           + "\n\n" + _backend_lines(b2))
+    _write(TABLES / "table2.md", md2, written)
+    _write(TABLES / "table2.tex", tables.to_latex(
+        t2_show.drop(columns=["item", "note"]), cap2, "tab:ablation", index=False, resize=True),
+        written)
+    _write(TABLES / "table2.csv", t2.to_csv(index=False), written)
+
+    # ---- sweeps
+    sw = tables.sweep_table(runs, R.delta, strict, R.n_boot, seed)
+    sweep_runs = [r for r in runs if r.summary.get("group") in ("top_n", "k")]
+    gen = sorted({tables.short_backends(r.rows).get("generator", "").split(" (")[0]
+                  for r in sweep_runs if len(r.rows)} - {""})
+    n_sw = f"{A.sweep_episodes_per_category or 'all'} seen episodes per category"
+    title = (f"{P.base.profile} profile, test seen split, {n_sw}, generator: "
+             f"{', '.join(gen) or '—'}; delta {R.delta:g}, {R.denominator}")
+    # the pipeline's own top_n / K, as the other sweep's items ran with them (their summaries)
+    defaults = {other: int(r.summary[other]) for r in sweep_runs
+                for group, other in (("top_n", "k"), ("k", "top_n"))
+                if r.summary.get("group") == group and r.summary.get(other) is not None}
+    fig = figures.topn_k_figure(sw, SWEEP_FIGURE, paper.get("sweeps"), title, defaults)
+    written.append(fig)
+    cap3 = (f"Top-n and K sweeps (seen split): {title}. ASR % = sample-weighted with Wilson 95% "
+            "[lo, hi]; cat-avg with bootstrap 95% [ca_lo, ca_hi]; s/episode = mean wall time. "
+            "Paper: peak 62.15% at top-n = 5, best K = 6 (All setting; no curve given).")
+    _write(TABLES / "sweeps.md", f"# Top-n / K sweeps\n\n{cap3}\n\n"
+           + tables.to_markdown(sw, index=False) + "\n", written)
+    _write(TABLES / "sweeps.tex", tables.to_latex(sw, cap3, "tab:sweeps", index=False), written)
+    _write(TABLES / "sweeps.csv", sw.to_csv(index=False), written)
+
+    # ---- backends, references, metrics
+    allsrc = {**src, **{f"ablate@{r.item}": r.rows for r in runs}}
+    backends = tables.backends_table(allsrc)
+    refs = pd.DataFrame([{"run": k, **tables.reference_sources(v)} for k, v in allsrc.items()
+                         if len(v)]).fillna(0)
+    headline = {
+        "profile": P.base.profile, "delta": R.delta, "denominator": R.denominator,
+        "settings": {f"{r.setting}/{r.split}/{r.average.split(' ')[0]}":
+                     None if math.isnan(r["ASR %"]) else round(float(r["ASR %"]), 4)
+                     for _, r in avg[avg.source == tables.MEASURED].iterrows()},
+        "ablations": {r.item: None if not len(r.rows) else round(
+            float(r.rows[f"success@{R.delta:g}"].mean() * 100), 4) for r in runs},
+        "skipped": {r.item: r.summary.get("skipped") for r in runs if not len(r.rows)},
+    }
+    mpath = Path("reports/metrics/report.json")
+    _write(mpath, json.dumps(headline, indent=2, sort_keys=True) + "\n", written)
+    return ReportResult(header=header, table1=t1, table1_seen=seen_t, table1_unseen=unseen_t,
+                        averages=tables.display_frame(avg), table2=t2_show,
+                        sweeps=tables.display_frame(sw),
+                        backends=backends, references=refs,
+                        figure=fig, qualitative=qualitative_figures(), written=written)

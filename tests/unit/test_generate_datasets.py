@@ -1,0 +1,262 @@
+"""The MLLM's training data from the KB, and the pretrain / finetune stages end to end.
+
+Everything runs on an in-memory KB of drawn 56 x 56 records (no files, no encoders, no simulator)
+and the xs embedded model on one CPU thread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from robmrag.config import params_from_dict
+from robmrag.generate.config import FinetuneConfig, PretrainConfig
+from robmrag.generate.datasets import (
+    affordance_pools,
+    episode_instance_keys,
+    finetune_examples,
+    pretrain_examples,
+    pretrain_summary,
+    train_sim_records,
+)
+from robmrag.generate.train import NAMING_QUESTIONS, PoseExample, assert_no_pose_targets
+from robmrag.kb.schema import KBRecord
+from robmrag.retrieval.config import RetrievalConfig
+from robmrag.retrieval.synthetic import make_record
+
+S = 56
+K = np.array([[80.0, 0.0, S / 2], [0.0, 80.0, S / 2], [0.0, 0.0, 1.0]])
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> None:
+    torch.set_num_threads(1)
+
+
+class FakeKB:
+    """What the dataset builders use of a KnowledgeBase: records, images, depth, features."""
+
+    def __init__(self, records: list[KBRecord], seed: int = 0) -> None:
+        self.records = records
+        rng = np.random.default_rng(seed)
+        n = len(records)
+        self._feat = {
+            "image_obs": rng.normal(size=(n, 16)).astype(np.float32),
+            "image_ctc": rng.normal(size=(n, 16)).astype(np.float32),
+            "dense_obs": rng.normal(size=(n, 8, 7, 7)).astype(np.float32),
+        }
+        self._img: dict[tuple[str, str], np.ndarray] = {}
+        for i, r in enumerate(records):
+            img = np.full((S, S, 3), 255, np.uint8)
+            img[10:46, 12:44] = (40 + 7 * i % 200, 90, 160)
+            self._img[(r.record_id, "obs")] = img
+            self._img[(r.record_id, "suc")] = img[::-1].copy()
+            self._img[(r.record_id, "ctc")] = img.copy()
+        self.features_info = {"dense": {"grid": [7, 7], "feature_size": S}}
+
+    def image(self, rec: KBRecord, kind: str = "obs") -> np.ndarray:
+        if kind == "mask":
+            m = np.zeros((S, S), bool)
+            m[10:46, 12:44] = True
+            return m
+        return self._img[(rec.record_id, kind)]
+
+    def depth(self, rec: KBRecord) -> np.ndarray:
+        d = np.zeros((S, S), np.float32)
+        d[10:46, 12:44] = 3.0
+        d[10:46, 36:44] = 3.2  # a step: the part's right edge lies on another surface
+        return d
+
+    def features(self, name: str, mmap: bool = True) -> np.ndarray:
+        return self._feat[name]
+
+
+def _rec(cat: str, inst: str, trial: int, name: str, source: str = "sim",
+         contact: tuple[int, int] = (28, 30)) -> KBRecord:
+    rid = f"{source}/{cat}/{inst}/t{trial:04d}"
+    r = make_record(rid, source, cat, name, f"open the {name}", "door", size=S)
+    images = dict(r.images)
+    if source == "sim":
+        images.update(suc=f"{rid}__suc.png", depth=f"{rid}__depth.npy")
+    rng = np.random.default_rng(trial + 17 * len(inst))
+    up = rng.normal(size=3)
+    up /= np.linalg.norm(up)
+    return dataclasses.replace(
+        r, instance_id=inst, contact_px=contact, images=images,
+        intrinsics=K if source == "sim" else None,
+        up_cam=tuple(up) if source == "sim" else None)
+
+
+def _kb() -> tuple[FakeKB, dict[str, str]]:
+    recs = [
+        _rec("Safe", "pg0001", 0, "safe"), _rec("Safe", "pg0001", 1, "safe"),
+        _rec("Safe", "pg0002", 2, "safe"), _rec("Safe", "pg0003", 3, "safe"),
+        _rec("Door", "pg0001", 0, "door", contact=(20, 20)),
+        _rec("Door", "pg0004", 1, "door", contact=(30, 15)),
+        _rec("Safe", "pg0000", 4, "safe"),  # a test instance (must never be used)
+        _rec("Kettle", "ext-0", 0, "kettle", source="robotic-standin"),
+    ]
+    library = {"Safe/pg0000": "test", "Safe/pg0001": "train", "Safe/pg0002": "train",
+               "Safe/pg0003": "train", "Door/pg0001": "train", "Door/pg0004": "train",
+               "Door/pg0009": "test"}
+    return FakeKB(recs), library
+
+
+def test_only_train_split_sim_records() -> None:
+    kb, lib = _kb()
+    recs = train_sim_records(kb, lib)
+    assert [r.record_id for r in recs] == [r.record_id for r in kb.records[:6]]
+    assert all(r.source == "sim" and lib[r.key] == "train" for r in recs)
+    eps = [{"category": "Safe", "instance_id": "pg0000"}, {"category": "Door",
+                                                          "instance_id": "pg0009"}]
+    assert episode_instance_keys(eps) == {"Safe/pg0000", "Door/pg0009"}
+    train_sim_records(kb, lib, sorted(episode_instance_keys(eps)))
+    # the library and the test episodes disagree: a kept record is a test instance -> loud
+    with pytest.raises(AssertionError, match="Safe/pg0002"):
+        train_sim_records(kb, lib, ["Safe/pg0002"])
+
+
+def _coords(question: str) -> tuple[float, float]:
+    m = re.search(r"\(([\d.]+), ([\d.]+)\)", question)
+    assert m, question
+    return float(m.group(1)) * S - 0.5, float(m.group(2)) * S - 0.5
+
+
+def test_pretraining_data_has_no_pose_and_labels_follow_mask_and_contact() -> None:
+    kb, lib = _kb()
+    recs = train_sim_records(kb, lib)
+    cfg = PretrainConfig(naming_per_record=1, affordance_pos=3, affordance_neg=4,
+                         pos_radius=0.1, pos_depth_tol=0.05, neg_min_dist=0.3)
+    data = pretrain_examples(kb, recs, cfg, seed=0)
+    assert_no_pose_targets(data)
+    assert not any(isinstance(x, PoseExample) for x in data)
+    per = 1 + 3 + 4
+    assert len(data) == per * len(recs)
+    assert pretrain_summary(data) == {"n_examples": len(data), "n_naming": len(recs),
+                                      "n_affordance_yes": 3 * len(recs),
+                                      "n_affordance_no": 4 * len(recs)}
+    mask = kb.image(recs[0], "mask")
+    depth = kb.depth(recs[0])
+    for i, rec in enumerate(recs):
+        chunk = data[i * per:(i + 1) * per]
+        assert chunk[0].kind == "naming" and chunk[0].answer == rec.object_name
+        assert chunk[0].question in NAMING_QUESTIONS
+        r0, c0 = rec.contact_px
+        for q in chunk[1:]:
+            r, c = _coords(q.question)
+            d = np.hypot(r - r0, c - c0)
+            ri, ci = int(round(r)), int(round(c))
+            if q.answer == "yes":
+                assert d <= 0.1 * S + 1e-6 and mask[ri, ci]
+                assert abs(depth[ri, ci] - depth[r0, c0]) <= 0.05
+            else:
+                assert q.answer == "no" and d >= 0.3 * S - 1e-6
+        assert sum(not mask[int(round(_coords(q.question)[0])), int(round(_coords(
+            q.question)[1]))] for q in chunk[1:] if q.answer == "no") == 2  # half background
+    assert pretrain_examples(kb, recs, cfg, seed=0) == data  # deterministic
+    # the depth test keeps the positives on the contact's surface
+    pools = affordance_pools(mask, (28, 34), depth, cfg)
+    assert len(pools["pos"]) and all(depth[r, c] == 3.0 for r, c in pools["pos"])
+
+
+def test_finetune_reference_is_another_instance_of_the_same_object() -> None:
+    kb, lib = _kb()
+    recs = train_sim_records(kb, lib)
+    cfg = FinetuneConfig(references_per_target=2)
+    fd = finetune_examples(kb, recs, RetrievalConfig(), cfg)
+    by_id = {r.record_id: r for r in kb.records}
+    train_ids = {r.record_id for r in recs}
+    assert fd.dropped == [] and len(fd.examples) == len(fd.picks)
+    for ex, p in zip(fd.examples, fd.picks, strict=True):
+        tgt, ref = by_id[p.target_id], by_id[p.reference_id]
+        assert {tgt.record_id, ref.record_id} <= train_ids  # never the test instance pg0000
+        assert ref.object_name == tgt.object_name and ref.instance_id != tgt.instance_id
+        assert not p.same_instance
+        assert ex.target.contact_px == tuple(map(float, tgt.contact_px))
+        np.testing.assert_allclose(ex.target.up_cam, tgt.up_cam)
+        assert ex.input.instruction == tgt.instruction and ex.input.object_name is None
+        assert ex.input.reference_contact == (ref.contact_px[0] / S, ref.contact_px[1] / S)
+        np.testing.assert_allclose(ex.input.reference_up, ref.up_cam)
+        assert ex.input.completion_image is not None
+        assert (ex.input.observation == kb.image(tgt, "obs")).all()
+        assert not (ex.input.reference_image == kb.image(ref, "obs")).all()  # pose drawn
+    # Safe/pg0001/t0000 has 2 other-instance candidates, Door ones 1: ranked by IMD
+    safe0 = [p for p in fd.picks if p.target_id == recs[0].record_id]
+    assert [p.rank for p in safe0] == [0, 1] and safe0[0].imd <= safe0[1].imd
+    assert len([p for p in fd.picks if p.target_id.startswith("sim/Door")]) == 2
+    again = finetune_examples(kb, recs, RetrievalConfig(), cfg)
+    assert again.picks == fd.picks  # deterministic
+
+
+def test_one_instance_kb_drops_targets_unless_fallback() -> None:
+    kb = FakeKB([_rec("Safe", "pg0001", 0, "safe"), _rec("Door", "pg0001", 0, "door")])
+    lib = {"Safe/pg0001": "train", "Door/pg0001": "train"}
+    recs = train_sim_records(kb, lib)
+    fd = finetune_examples(kb, recs, RetrievalConfig(), FinetuneConfig())
+    assert fd.examples == [] and len(fd.dropped) == 2
+    fd = finetune_examples(kb, recs, RetrievalConfig(),
+                           FinetuneConfig(same_instance_fallback=True))
+    assert len(fd.examples) == 2 and all(p.same_instance for p in fd.picks)
+    assert fd.summary()["n_same_instance_fallback"] == 2
+
+
+def _params(data_dir: Path) -> Any:
+    return params_from_dict({
+        "base": {"profile": "unit", "seed": 0, "workers": 1, "data_dir": str(data_dir)},
+        "generator": {"checkpoint": None, "device": "cpu", "dtype": "float32",
+                      "max_new_tokens": 4},
+        "pretrain": {"model_size": "xs", "image_side": 56, "corpus_prompts": 8, "steps": 3,
+                     "batch_size": 2, "warmup_steps": 0},
+        "finetune": {"steps": 3, "batch_size": 2, "warmup_steps": 0, "lora_rank": 4,
+                     "lora_alpha": 8, "pose_head_hidden": 16,
+                     "target_modules": ["q_proj", "v_proj", "lm_head"]},
+    })
+
+
+def test_pretrain_and_finetune_stages_end_to_end(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import robmrag.stages.finetune as ft
+    import robmrag.stages.pretrain as pt
+    from robmrag.generate.mllm import load_mllm
+    from robmrag.stages import run_finetune, run_pretrain
+    from robmrag.stages.evaluate import method_for, model_fingerprint
+
+    kb, lib = _kb()
+    monkeypatch.setattr(pt, "training_records", lambda P: (kb, train_sim_records(kb, lib)))
+    monkeypatch.setattr(ft, "training_records", lambda P: (kb, train_sim_records(kb, lib)))
+    monkeypatch.chdir(tmp_path)
+    P = _params(tmp_path / "data")
+    pre = run_pretrain(P)
+    model = tmp_path / "data/pretrain/model"
+    assert (model / "config.json").is_file() and not (model / "pose_head.pt").exists()
+    m = json.loads(Path("reports/metrics/pretrain.json").read_text())
+    assert m["data"]["n_records"] == 6 and m["steps"] == 3 and m["peak_rss_mib"] > 0
+    assert len(pre.log) == 3 and Path("reports/figures/pretrain_loss.png").stat().st_size > 1000
+
+    fin = run_finetune(P)
+    adapter = tmp_path / "data/finetune/adapter"
+    assert (adapter / "adapter_config.json").is_file() and (adapter / "pose_head.pt").is_file()
+    m = json.loads(Path("reports/metrics/finetune.json").read_text())
+    assert m["data"]["n_examples"] == 6 and m["data"]["n_dropped_targets"] == 0
+    assert {"loss_mlm_final_mean_last10pct", "peak_rss_mib", "seconds"} <= set(m)
+    assert len(fin.log) == 3 and Path("reports/figures/finetune_losses.png").stat().st_size > 1000
+    refs = [json.loads(x) for x in (tmp_path / "data/finetune/references.jsonl").open()]
+    assert len(refs) == 6
+
+    bundle = load_mllm(model, adapter=adapter, device="cpu", dtype="float32")
+    assert bundle.pose_head is not None and bundle.image_side == 56
+    spec = method_for(P, "all")
+    assert Path(spec.checkpoint or "") == model and Path(spec.adapter or "") == adapter
+    fp = model_fingerprint(P, spec)
+    (adapter / "pose_head.pt").write_bytes(b"changed")
+    assert model_fingerprint(P, spec) != fp  # a retrained adapter is evaluated afresh
+    zs = method_for(dataclasses.replace(
+        P, evaluate=dataclasses.replace(P.evaluate, zero_shot_generator="mllm")), "zero_shot")
+    assert zs.generator == "mllm" and Path(zs.checkpoint or "") == model and zs.adapter is None

@@ -1,0 +1,186 @@
+"""The report's tables and figure from synthetic rows; the ablate items and episode subset."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from robmrag.assets.categories import category_names, get_category
+from robmrag.config import params_from_dict
+from robmrag.errors import ConfigError
+from robmrag.evaluate.ablate_config import parse_item
+from robmrag.report import figures, tables
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "robmrag" / "data" / "paper_results.yaml"
+BACKENDS = {"generator": "training-free transfer (x)", "encoder_image": "EfficientNet-Lite0 "
+            "(embedded default; stand-in for CLIP)"}
+
+
+def _rows(n_of: dict[str, int], rate: dict[str, float], setting: str = "zero_shot",
+          seed: int = 0) -> pd.DataFrame:
+    """Rows with exactly round(rate * n) successes per category."""
+    rng = np.random.default_rng(seed)
+    recs = []
+    for cat, n in n_of.items():
+        k = round(rate[cat] * n)
+        ok = rng.permutation([True] * k + [False] * (n - k))
+        for i in range(n):
+            recs.append({"episode_id": f"{cat}/x/t{i:04d}", "category": cat,
+                         "split": get_category(cat).split, "setting": setting,
+                         "success@0.01": bool(ok[i]), "failure": None if ok[i] else "no_motion",
+                         "backends": BACKENDS, "reference_source": "sim", "wall_s": 1.0})
+    return pd.DataFrame(recs)
+
+
+def _all_categories(n: int = 2, rate: float = 0.5) -> pd.DataFrame:
+    cats = category_names()
+    return _rows(dict.fromkeys(cats, n), dict.fromkeys(cats, rate))
+
+
+def test_table1_has_30_categories_in_order_then_both_averages() -> None:
+    cats = category_names()
+    seen = [c for c in cats if get_category(c).split == "seen"]
+    unseen = [c for c in cats if get_category(c).split == "unseen"]
+    # unequal n: category-averaged and sample-weighted differ
+    n_of = {c: 1 for c in cats} | {seen[0]: 9, unseen[0]: 4}
+    rate = {c: 0.0 for c in cats} | {seen[0]: 1.0, unseen[0]: 1.0}
+    rows = _rows(n_of, rate)
+    t1 = tables.table1({"zero_shot": rows}, {}, 0.01, n_boot=20)
+    assert list(t1.columns[3:33]) == cats
+    assert list(t1.columns[33:]) == list(tables.AVG_COLUMNS)
+    asr = t1[t1.kind == "ASR %"].iloc[0]
+    assert asr["seen AVG"] == pytest.approx(100 * 1 / 20)            # mean of 20 rates
+    assert asr["seen mean (sample-weighted)"] == pytest.approx(100 * 9 / 28)  # 9 of 28 episodes
+    assert asr["unseen AVG"] == pytest.approx(100 * 1 / 10)
+    assert asr["unseen mean (sample-weighted)"] == pytest.approx(100 * 4 / 13)
+    n = t1[t1.kind == "n"].iloc[0]
+    assert n[seen[0]] == 9 and n[unseen[1]] == 1
+
+
+def test_paper_rows_are_separate_labelled_and_verbatim() -> None:
+    paper = tables.load_paper(PAPER)
+    rows = _all_categories()
+    alone = tables.table1({"zero_shot": rows}, {}, 0.01, n_boot=20)
+    both = tables.table1({"zero_shot": rows}, paper, 0.01, n_boot=20)
+    measured = both[both.source == tables.MEASURED]
+    pd.testing.assert_frame_equal(measured, alone)  # the paper's rows change no measured value
+    rep = both[both.source == tables.PAPER]
+    assert len(rep) == 3 and all(tables.PAPER in i for i in rep.index)
+    assert not any(tables.PAPER in i for i in measured.index)
+    zs = rep[rep.setting == "zero_shot"].iloc[0]
+    assert zs["Table"] == 82.75 and zs["seen AVG"] == 49.25
+    assert math.isnan(zs["seen mean (sample-weighted)"])  # the paper gives no such mean
+    # the transcription is self-consistent: its AVG is the mean of its categories
+    for s, p in paper["table1"].items():
+        vals = [p["categories"][c] for c in category_names() if get_category(c).split == "seen"]
+        assert np.mean(vals) == pytest.approx(p["seen_avg"], abs=0.006), s
+    fmt = tables.format_table1(both, "unseen")
+    assert list(fmt.columns[1:11]) == [c for c in category_names()
+                                       if get_category(c).split == "unseen"]
+    assert fmt.loc[rep.index[0], "Table"] == "82.75"
+
+
+def test_averages_table_has_intervals_both_ways() -> None:
+    avg = tables.averages_table({"zero_shot": _all_categories(4, 0.5)}, 0.01, n_boot=50,
+                                paper=tables.load_paper(PAPER))
+    m = avg[avg.source == tables.MEASURED]
+    assert set(m.average) == {"category-averaged (paper AVG)", "sample-weighted (released)"}
+    assert ((m.lo <= m["ASR %"]) & (m["ASR %"] <= m.hi)).all()
+    assert (avg.source == tables.PAPER).sum() == 6
+
+
+def _run(item: str, group: str, value: object, rows: pd.DataFrame, **kw: object
+         ) -> tables.AblationRun:
+    return tables.AblationRun(item, {"item": item, "group": group, "value": value,
+                                     "setting": "zero_shot", "episodes_per_category": 2, **kw},
+                              rows)
+
+
+def test_table2_keeps_skipped_rows_and_paper_rows_apart() -> None:
+    paper = tables.load_paper(PAPER)
+    runs = [_run("components-full", "components", "full", _all_categories()),
+            _run("backbones-qwen2vl", "backbones", "qwen2vl", pd.DataFrame(),
+                 skipped="no local Qwen2-VL checkpoint given")]
+    t2 = tables.table2(runs, paper, 0.01, n_boot=20)
+    m = t2[t2.source == tables.MEASURED]
+    assert list(m.item) == ["components-full", "backbones-qwen2vl"]
+    assert m.iloc[0]["seen ASR % (cat-avg)"] == pytest.approx(50.0)
+    assert "skipped" in m.iloc[1].note and math.isnan(m.iloc[1]["seen ASR % (cat-avg)"])
+    p = t2[t2.source == tables.PAPER]
+    assert len(p) == 5 + 3
+    assert p[p.row == "Full MRAG (w/ 3D Pose Align)"].iloc[0]["unseen ASR % (cat-avg)"] == 43.53
+
+
+def test_markdown_latex_and_sweep_figure(tmp_path: Path) -> None:
+    runs = [_run(f"top_n-{v}", "top_n", v, _all_categories(2, r)) for v, r in ((1, 0.3), (5, 0.6))]
+    runs += [_run(f"k-{v}", "k", v, _all_categories(2, r)) for v, r in ((0, 0.4), (6, 0.5))]
+    sw = tables.sweep_table(runs, 0.01, n_boot=20)
+    assert list(sw.group) == ["top_n", "top_n", "k", "k"]
+    assert ((sw.lo <= sw["ASR %"]) & (sw["ASR %"] <= sw.hi)).all()
+    md = tables.to_markdown(sw, index=False)
+    assert md.startswith("|") and "top_n" in md and "nan" not in md
+    tex = tables.to_latex(sw, "sweeps, 50% of them", "tab:x", index=False)
+    assert "\\begin{tabular}" in tex and "\\label{tab:x}" in tex and "50\\%" in tex
+    png = figures.topn_k_figure(sw, tmp_path / "f.png", tables.load_paper(PAPER)["sweeps"],
+                                "synthetic", {"top_n": 5, "k": 6})
+    assert png.stat().st_size > 10_000
+    empty = figures.topn_k_figure(sw.iloc[0:0], tmp_path / "e.png")
+    assert empty.exists()
+
+
+def test_report_stage_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from robmrag.stages.report import run_report
+
+    data = tmp_path / "data"
+    ev = data / "evaluate" / "zero_shot"
+    ev.mkdir(parents=True)
+    rows = _all_categories(2, 0.5)
+    (ev / "rows.jsonl").write_text(json.dumps({"fingerprint": "x"}) + "\n" + rows.to_json(
+        orient="records", lines=True))
+    items = ["components-full", "top_n-5", "backbones-qwen2vl"]
+    for it, g, v in (("components-full", "components", "full"), ("top_n-5", "top_n", 5)):
+        d = data / "ablate" / it
+        d.mkdir(parents=True)
+        (d / "rows.jsonl").write_text(rows.to_json(orient="records", lines=True))
+        (d / "summary.json").write_text(json.dumps({"item": it, "group": g, "value": v,
+                                                    "setting": "zero_shot"}))
+    (tmp_path / "reports" / "figures").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    P = params_from_dict({"base": {"data_dir": str(data), "profile": "test"},
+                          "ablate": {"items": items},
+                          "report": {"n_boot": 20, "paper_results": str(PAPER)}})
+    res = run_report(P)
+    for name in ("table1.md", "table1.tex", "table2.md", "table2.tex", "sweeps.md"):
+        assert (tmp_path / "reports" / "tables" / name).stat().st_size > 100, name
+    md = (tmp_path / "reports" / "tables" / "table1.md").read_text()
+    assert "reported in the paper" in md and "test profile" in md and "stand-in for CLIP" in md
+    assert "not run" in res.table2.set_index("item").loc["backbones-qwen2vl", "note"]
+    assert res.figure.exists() and len(res.sweeps) == 1
+
+
+def test_ablate_items_parse_and_subset_is_fixed() -> None:
+    from robmrag.stages.ablate import plan_item, subset_episodes
+
+    assert parse_item("top_n-5").value == 5 and parse_item("components-text_imd").group == \
+        "components"
+    for bad in ("top_n-0", "k-x", "components-nope", "widgets-3"):
+        with pytest.raises(ConfigError):
+            parse_item(bad)
+    eps = [{"episode_id": f"{c}/i/t{i}", "category": c} for c in category_names()
+           for i in range(6)]
+    a = subset_episodes(eps, 2, seed=0)
+    assert a == subset_episodes(list(reversed(eps)), 2, seed=0)
+    assert len(a) == 60 and a != subset_episodes(eps, 2, seed=1)
+    assert len(subset_episodes(eps, None, 0, ("Safe", "Toilet"))) == 12
+    P = params_from_dict({"ablate": {"items": ["backbones-qwen2vl", "k-3", "components-text_cos"]}})
+    assert plan_item(P, "backbones-qwen2vl").skipped.startswith("no local Qwen2-VL")
+    p = plan_item(P, "k-3")
+    assert p.split == "seen" and p.spec is not None and p.spec.refine_k == 3
+    c = plan_item(P, "components-text_cos")
+    assert c.spec is not None and c.spec.retrieval == {"use_imd": False} and c.split is None
