@@ -32,6 +32,16 @@ from robmrag.config import STAGE_SECTIONS, load_params
 KERNEL_NAME = "robmrag"
 
 
+def scrub_paths(notebook: Path, root: Path | None = None) -> None:
+    """Write paths under the project root (and the venv) relative in an executed notebook, so
+    that it reads the same on every machine (warnings quote absolute file names)."""
+    root = (root or Path.cwd()).resolve()
+    text = notebook.read_text()
+    cleaned = text.replace(f"{root}/", "")
+    if cleaned != text:
+        notebook.write_text(cleaned)
+
+
 def find_notebook(stage: str, notebooks_dir: Path = Path("notebooks")) -> Path:
     """The notebook of ``stage``: ``notebooks/NN_<stage>.py``."""
     hits = sorted(notebooks_dir.glob(f"[0-9][0-9]_{stage}.py"))
@@ -101,6 +111,8 @@ def run_stage(
         )
     finally:
         tmp_in.unlink(missing_ok=True)
+        if out.exists():
+            scrub_paths(out)
     if html is not None:
         export_html(out, html)
     return out
