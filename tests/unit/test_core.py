@@ -96,3 +96,12 @@ def test_position_word_ranks_parts_of_the_same_semantic() -> None:
         seg[i * 10:(i + 1) * 10 - 2, 2:8] = i + 1
     obs = type("Obs", (), {"link_seg": seg, "link_names": ["body", "d0", "d1", "d2"]})()
     assert [position_word(obs, asset, f"d{i}") for i in range(3)] == ["top", "middle", "bottom"]
+
+
+def test_scrub_paths_makes_project_paths_relative(tmp_path) -> None:
+    from robmrag.nb import scrub_paths
+
+    nb = tmp_path / "x.ipynb"
+    nb.write_text(f'{{"text": "{tmp_path}/.venv/lib/site.py:21: Warning"}}')
+    scrub_paths(nb, root=tmp_path)
+    assert nb.read_text() == '{"text": ".venv/lib/site.py:21: Warning"}'
