@@ -130,25 +130,9 @@ def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "")
 
 
 def _read_rows(path: Path, fp: str) -> dict[str, dict]:
-    if not path.exists():
-        return {}
-    lines = path.read_text().splitlines()
-    if not lines:
-        return {}
-    try:
-        head = json.loads(lines[0])
-    except json.JSONDecodeError:
-        return {}
-    if head.get("fingerprint") != fp:
-        return {}
-    done = {}
-    for line in lines[1:]:
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:  # cut by a crash: that episode is redone
-            continue
-        done[r["episode_id"]] = r
-    return done
+    from robmrag.runlog import read_log
+
+    return read_log(path, fp, key=lambda r: r["episode_id"])  # type: ignore[return-value]
 
 
 def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path,

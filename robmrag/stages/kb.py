@@ -137,21 +137,11 @@ def selected(done: dict[tuple[str, int], dict], groups: dict, want: dict) -> dic
 
 
 def _load_log(path: Path, fp: str) -> dict[tuple[str, int], dict]:
-    done: dict[tuple[str, int], dict] = {}
-    if not path.exists():
-        return done
-    lines = path.read_text().splitlines()
-    if not lines or json.loads(lines[0]).get("fingerprint") != fp:
-        return done
-    for line in lines[1:]:
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:  # a line cut by a crash: that trial is simply redone
-            continue
-        if r.get("failure") == "crash":
-            continue  # crashes are retried (a fixed bug must not stay in the log)
-        done[(_group(r["source"], r["category"]), r["trial"])] = r
-    return done
+    from robmrag.runlog import read_log
+
+    # crashes are retried (a fixed bug must not stay in the log)
+    return read_log(path, fp, key=lambda r: (_group(r["source"], r["category"]), r["trial"]),
+                    keep=lambda r: r.get("failure") != "crash")  # type: ignore[return-value]
 
 
 def _json_default(o: Any) -> Any:

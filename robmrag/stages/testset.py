@@ -160,19 +160,9 @@ def _run_trial(t: Trial) -> dict:
 
 # ----------------------------------------------------------------------------- driver side
 def _load_log(path: Path, fp: str) -> dict[tuple[str, int], dict]:
-    done: dict[tuple[str, int], dict] = {}
-    if not path.exists():
-        return done
-    lines = path.read_text().splitlines()
-    if not lines or json.loads(lines[0]).get("fingerprint") != fp:
-        return done
-    for line in lines[1:]:
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:  # a line cut by a crash: that trial is simply redone
-            continue
-        done[(r["category"], r["trial"])] = r
-    return done
+    from robmrag.runlog import read_log
+
+    return read_log(path, fp, key=lambda r: (r["category"], r["trial"]))  # type: ignore[return-value]
 
 
 def plan_round(done: dict[tuple[str, int], dict], cats: list[str], want: int, max_trials: int

@@ -105,3 +105,17 @@ def test_scrub_paths_makes_project_paths_relative(tmp_path) -> None:
     nb.write_text(f'{{"text": "{tmp_path}/.venv/lib/site.py:21: Warning"}}')
     scrub_paths(nb, root=tmp_path)
     assert nb.read_text() == '{"text": ".venv/lib/site.py:21: Warning"}'
+
+
+def test_read_log_drops_rows_it_must_redo_and_rejects_a_bad_header(tmp_path) -> None:
+    import json
+
+    from robmrag.runlog import read_log
+
+    log = tmp_path / "rows.jsonl"
+    log.write_text('{"fingerprint": "f"}\n' + json.dumps({"id": 1, "failure": "crash"}) + "\n"
+                   + json.dumps({"id": 2, "failure": None}) + "\n")
+    keep = read_log(log, "f", key=lambda r: r["id"], keep=lambda r: r["failure"] != "crash")
+    assert list(keep) == [2]
+    log.write_text("not json\n")
+    assert read_log(log, "f", key=lambda r: r["id"]) == {}
