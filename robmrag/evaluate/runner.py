@@ -107,11 +107,8 @@ def _run_episode(task: dict) -> dict:
                    pred_fwd=list(a.forward_cam))
     for d in P.rollout.deltas:
         row[f"success@{d:g}"] = bool(o.success.get(f"{d:g}", False))
-    row.update(failure=o.failure, attached=o.attached, contact_link=o.contact_link, dq=o.dq,
-               dq_rel=o.dq_rel, direction_dot=o.direction_dot, contact_disp=o.contact_disp,
+    row.update(o.row_fields(), contact_link=o.contact_link, contact_disp=o.contact_disp,
                wall_s=time.perf_counter() - t0)
-    if o.failure == "crash":
-        row["error"] = o.extra.get("error")
     return row
 
 

@@ -277,11 +277,8 @@ def run_standin_trial(world: Any, P: Any, t: KBTrial) -> dict:
         res, ok, pulls = oracle_pull(world, asset, ep, P, np.random.default_rng([*t.seed, 1]),
                                      render_final=False)
         o = res.outcome
-        row.update(failure=o.failure, dq=o.dq, dq_rel=o.dq_rel, direction_dot=o.direction_dot,
-                   attached=o.attached, oracle_pulls=pulls, wall_s=o.extra.get("wall_s"))
+        row.update(o.row_fields(), oracle_pulls=pulls)
         if not ok:
-            if o.failure == "crash":
-                row["error"] = o.extra.get("error")
             return row
         obs, act = res.observation, res.action
         d2, ratio, _ = pull_arrow(obs, act)

@@ -166,3 +166,13 @@ class EpisodeOutcome:
     failure: str | None
     n_steps: int
     extra: dict = field(default_factory=dict)
+
+    def row_fields(self) -> dict:
+        """The measured fields every results row carries (``failure``, ``attached``, ``dq``,
+        ``dq_rel``, ``direction_dot``, ``wall_s``; ``error`` for a crash)."""
+        row = {"failure": self.failure, "attached": self.attached, "dq": self.dq,
+               "dq_rel": self.dq_rel, "direction_dot": self.direction_dot,
+               "wall_s": self.extra.get("wall_s")}
+        if self.failure == "crash":
+            row["error"] = self.extra.get("error")
+        return row

@@ -141,9 +141,7 @@ def _run_trial(t: Trial) -> dict:
                              dataclasses.replace(P.rollout, render_final=False),
                              rng=np.random.default_rng([*t.seed, 1]))
         o = acc.outcome
-        row.update(accepted=bool(acc.accepted), failure=o.failure, dq=o.dq, dq_rel=o.dq_rel,
-                   direction_dot=o.direction_dot, attached=o.attached, oracle_pulls=acc.trials,
-                   wall_s=o.extra.get("wall_s"))
+        row.update(o.row_fields(), accepted=bool(acc.accepted), oracle_pulls=acc.trials)
         if acc.accepted:
             obs = world.reset(asset, acc.episode)
             semantic = asset.part(acc.episode.target_link).semantic
