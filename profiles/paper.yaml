@@ -2,7 +2,7 @@
 # profiles/ holds the others. Field docs: robmrag/config.py and robmrag/sim/config.py.
 
 # Shared by every stage.
-base: {profile: paper, seed: 0, workers: 16, data_dir: data}
+base: {profile: paper, seed: 0, workers: 16, data_dir: data, backend: process, ray_address: null}
 
 # Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder.
 assets: {source: procedural, partnet_root: null, instances_per_category: 40, train_fraction: 0.8, categories: []}
@@ -144,6 +144,8 @@ refine:
 # The MLLM generator (decoding) of the mllm settings. checkpoint null: the embedded model that the
 # pretrain stage builds (<data_dir>/pretrain/model); a local Qwen2-VL-class folder instead makes the
 # pretrain stage skip. adapter null: the finetune stage's (<data_dir>/finetune/adapter).
+# decoding answer_format: greedy decoding kept inside the canonical answer template, the model
+# writes the numbers (robmrag/generate/constrained.py); free: unconstrained, as in the paper.
 # Field docs: robmrag/generate/config.py.
 generator:
   checkpoint: null  # or a local models/Qwen2-VL-7B-Instruct (not available offline)
@@ -156,6 +158,7 @@ generator:
   attn_implementation: null
   point_scale: auto
   pick: first
+  decoding: answer_format
 
 # Generic pretraining of the embedded model on the KB's train sim records: object naming and point
 # affordance questions, never a pose (data rules: robmrag/generate/datasets.py). Paper: the m embedded

@@ -32,16 +32,25 @@ class BaseConfig:
         seed: Master seed; every stage derives its own seeds from it.
         workers: Worker processes for simulation-heavy stages (long-lived, one renderer each).
         data_dir: Where stages write their data (relative to the project root).
+        backend: Where the workers run: ``process`` (a local process pool) or ``ray`` (Ray
+            actors; the optional ``ray`` extra). Results are the same either way
+            (:mod:`robmrag.parallel`).
+        ray_address: The Ray cluster to join (``auto``, ``ray://host:10001``), or ``null`` for a
+            local Ray instance started per pool; read only with ``backend: ray``.
     """
 
     profile: str = "small"
     seed: int = 0
     workers: int = 2
     data_dir: str = "data"
+    backend: str = "process"
+    ray_address: str | None = None
 
     def __post_init__(self) -> None:
         if self.workers < 1:
             raise ConfigError("base.workers", "an integer >= 1", got=self.workers)
+        if self.backend not in ("process", "ray"):
+            raise ConfigError("base.backend", "one of process, ray", got=self.backend)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,8 @@ Usage (on the GPU machine, from the repository root, with gsplat importable)::
 1. gsplat's CUDA rasterizer against the project's CPU path (robmrag.refine.render) on the same
    scenes: max / mean absolute differences and per-render times;
 2. a K = 6 refinement of the synthetic cabinet at 336x336 (stride 2) on CUDA vs CPU;
-3. the embedded MLLM's LoRA fine-tuning step on CUDA and on the host's CPU (sizes s and m).
+3. the embedded MLLM's LoRA fine-tuning step on CUDA and on the host's CPU (sizes s and m);
+4. ``sapien``: SAPIEN's render device and its per-picture time for a benchmark camera.
 """
 
 from __future__ import annotations
@@ -82,6 +83,20 @@ def main(out_path: str) -> None:
                             "chosen": rr.chosen}
         return out
 
+    def sapien_render():  # type: ignore[no-untyped-def]
+        """One 336x336 RGB + depth + segmentation picture of a benchmark episode: SAPIEN's
+        render device and the per-picture time in a long-lived renderer."""
+        import sapien
+
+        from robmrag.sim.bench import bench_render_device
+
+        out = {"sapien": sapien.__version__}
+        summ = getattr(sapien.render, "get_device_summary", None)
+        if summ is not None:
+            out["device_summary"] = summ()
+        out.update(bench_render_device(n_pictures=50))
+        return out
+
     def finetune():  # type: ignore[no-untyped-def]
         from robmrag.generate.train import bench_finetune
 
@@ -92,6 +107,8 @@ def main(out_path: str) -> None:
         return out
 
     steps = sys.argv[2].split(",") if len(sys.argv) > 2 else ["compare", "refine", "finetune"]
+    if "sapien" in steps:
+        step("sapien_render", sapien_render)
     if "compare" in steps:
         step("gsplat_cuda_vs_cpu", compare)
     if "refine" in steps:

@@ -158,7 +158,8 @@ def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path
     key = f"success@{min(P.rollout.deltas):g}"
     if todo:
         n_workers = min(workers or P.base.workers, len(todo))
-        with path.open("a") as f, WorkerPool(_run_episode, n_workers, _init, (P, spec)) as pool:
+        with path.open("a") as f, WorkerPool(_run_episode, n_workers, _init, (P, spec),
+                                                 P.base.backend, P.base.ray_address) as pool:
             for _, row in pool.imap(
                 todo, label=f"evaluate {setting}/{spec.name}", unit="episode",
                 summarize=lambda rs: f"{key} {sum(r[key] for r in rs)}/{len(rs)}",

@@ -56,6 +56,10 @@ def _device(key: str, v: object) -> None:
         raise ConfigError(key, "'auto', 'cpu', 'cuda' or 'cuda:N'", got=v)
 
 
+#: ``generator.decoding`` values.
+DECODINGS = ("free", "answer_format")
+
+
 @dataclass(frozen=True)
 class GeneratorConfig:
     """The MLLM that turns a :class:`~robmrag.generate.prompt.GenerationInput` into an answer.
@@ -85,6 +89,10 @@ class GeneratorConfig:
             ``flash_attention_2``), or ``None`` for the transformers default.
         point_scale: ``point_scale`` of :func:`robmrag.generate.answer.parse_answer`.
         pick: ``pick`` of :func:`~robmrag.generate.answer.parse_answer`.
+        decoding: ``free`` (plain greedy decoding, the paper's) or ``answer_format`` (greedy
+            decoding constrained to the canonical answer template: the model writes only the
+            numbers; :mod:`robmrag.generate.constrained`). Either way the text is parsed and an
+            unparseable answer is a failure.
     """
 
     checkpoint: str | None = "models/Qwen2-VL-7B-Instruct"
@@ -97,6 +105,7 @@ class GeneratorConfig:
     attn_implementation: str | None = None
     point_scale: str = "auto"
     pick: str = "first"
+    decoding: str = "free"
 
     def __post_init__(self) -> None:
         """Validate the fields."""
@@ -117,6 +126,9 @@ class GeneratorConfig:
                 raise ConfigError("generator.image_side",
                                   "a multiple of 28 (patch 14 x merge 2) or null",
                                   got=self.image_side)
+        if self.decoding not in DECODINGS:
+            raise ConfigError("generator.decoding", "one of " + ", ".join(DECODINGS),
+                              got=self.decoding)
         if self.attn_implementation not in (None, "sdpa", "eager", "flash_attention_2"):
             raise ConfigError("generator.attn_implementation",
                               "null, 'sdpa', 'eager' or 'flash_attention_2'",

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from transformers import LogitsProcessorList
 
 from robmrag.errors import RobMRAGError
 from robmrag.generate.answer import ParseResult, parse_answer
@@ -439,6 +440,7 @@ class MLLMGenerator:
         self.image_side = self.cfg.image_side or bundle.image_side
         tok = bundle.tokenizer
         self.pad_id = int(tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id)
+        self._constraint: Any = None  # the answer_format logits processor, built once
 
     @property
     def device(self) -> torch.device:
@@ -458,6 +460,18 @@ class MLLMGenerator:
         if gc.eos_token_id is None:
             gc.eos_token_id = self.bundle.tokenizer.eos_token_id
         return gc
+
+    def _answer_constraint(self, prompt_length: int, eos: int | list[int]) -> Any:
+        """The answer-format logits processor for a batch whose prompts have this length (its
+        per-state masks are kept across batches)."""
+        from robmrag.generate.constrained import AnswerFormatLogitsProcessor
+
+        eos_ids = eos if isinstance(eos, list) else [eos]
+        if self._constraint is None:
+            self._constraint = AnswerFormatLogitsProcessor(self.bundle.tokenizer, prompt_length,
+                                                           eos_ids)
+        self._constraint.prompt_length = prompt_length
+        return self._constraint
 
     def generate(self, inp: GenerationInput) -> GenerationResult:
         """Answer one input."""
@@ -489,8 +503,12 @@ class MLLMGenerator:
         gc = self._generation_config()
         gc.return_dict_in_generate = True
         gc.output_hidden_states = want_h
+        extra: dict[str, Any] = {}
+        if self.cfg.decoding == "answer_format":
+            extra["logits_processor"] = LogitsProcessorList(
+                [self._answer_constraint(kw["input_ids"].shape[1], gc.eos_token_id)])
         with torch.inference_mode():
-            out = b.model.generate(**kw, generation_config=gc)
+            out = b.model.generate(**kw, generation_config=gc, **extra)
             heads: list[PoseAction | None] = [None] * len(chunk)
             if want_h:
                 assert b.pose_head is not None

@@ -281,3 +281,46 @@ def bench_sim(
         "n_crashed": sum(r["failure"] == "crash" for r in long_rows + pool_rows + naive_rows),
         "rows": long_rows + naive_rows,
     }
+
+
+def bench_render_device(n_pictures: int = 30, category: str = "StorageFurniture",
+                        side: int = 336) -> dict:
+    """Time one benchmark picture (RGB, depth, segmentation, points) in a long-lived renderer.
+
+    Builds one procedural ``category`` instance in a temporary folder, draws an episode with the
+    released camera at ``side`` x ``side``, and renders it ``n_pictures`` times after a first
+    (warm-up) picture.
+
+    Returns:
+        ``device_summary`` (SAPIEN's device list), ``first_picture_s`` (renderer set-up + first
+        picture), ``picture_ms`` (median of the rest) and the picture size.
+    """
+    import dataclasses
+
+    import sapien
+
+    from robmrag.assets import build_library, iter_assets
+    from robmrag.sim.config import CameraConfig
+    from robmrag.sim.episodes import sample_episode
+    from robmrag.sim.world import SimWorld
+
+    with tempfile.TemporaryDirectory() as tmp:
+        lib = build_library(Path(tmp) / "a", instances_per_category={category: 2}, seed=0,
+                            train_fraction=0.5)
+        asset = next(iter_assets(lib, Path(tmp) / "a"))
+        cam = dataclasses.replace(CameraConfig(), width=side, height=side)
+        ep = sample_episode(asset, np.random.default_rng(0), EpisodeSamplingConfig(), "bench",
+                            camera=cam)
+        t0 = time.perf_counter()
+        world = SimWorld()
+        world.reset(asset, ep, render=True)
+        first = time.perf_counter() - t0
+        times = []
+        for _ in range(n_pictures):
+            t = time.perf_counter()
+            world.render()
+            times.append(time.perf_counter() - t)
+    return {"device_summary": sapien.render.get_device_summary(),
+            "first_picture_s": round(first, 3),
+            "picture_ms": round(1e3 * statistics.median(times), 2), "side": side,
+            "n_pictures": n_pictures}

@@ -235,6 +235,7 @@ def run_kb(P: Params) -> KBResult:
             tasks = [make(k, t) for k, t in todo]
             for _, row in run_tasks(
                 _run_trial, tasks, workers=P.base.workers, initializer=_init, initargs=(P,),
+                backend=P.base.backend, ray_address=P.base.ray_address,
                 label=f"kb trials (round of {len(tasks)})", unit="trial",
                 summarize=lambda rs: f"accepted {sum(r['accepted'] for r in rs)}/{len(rs)}",
             ):
@@ -251,6 +252,7 @@ def run_kb(P: Params) -> KBResult:
             print(f"kb: {len(redo)} records have missing files; redoing their trials")
             for _, row in run_tasks(_run_trial, [make(k, t) for k, t in redo],
                                     workers=P.base.workers, initializer=_init, initargs=(P,),
+                                    backend=P.base.backend, ray_address=P.base.ray_address,
                                     label="kb trials (redo)", unit="trial"):
                 log.write(json.dumps(row, default=_json_default) + "\n")
                 log.flush()

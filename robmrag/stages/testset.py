@@ -205,7 +205,8 @@ def run_testset(P: Params) -> TestsetResult:
         return Trial(c, t, str(root / r.path), str(r.instance_id),
                      (P.base.seed, 20, get_category(c).index, t))
 
-    with log_path.open("a") as log, WorkerPool(_run_trial, P.base.workers, _init, (P,)) as pool:
+    with log_path.open("a") as log, WorkerPool(_run_trial, P.base.workers, _init, (P,),
+                                                P.base.backend, P.base.ray_address) as pool:
         while todo := plan_round(done, cats, want, max_trials):
             tasks = [make(c, t) for c, t in todo]
             for _, row in pool.imap(

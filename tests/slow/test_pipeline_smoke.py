@@ -1,12 +1,20 @@
-"""The whole DVC pipeline on the tiny profile, from a clean copy of the repository."""
+"""The whole DVC pipeline on the tiny profile, from a clean copy of the repository.
+
+The run happens with every non-loopback socket connect blocked and logged (a ``sitecustomize``
+on ``PYTHONPATH`` reaches dvc, the notebook kernels and the workers): the test fails if any
+process of the pipeline tried to reach the network. It then kills an evaluation mid-way and
+checks that the re-run resumes with nothing lost or duplicated.
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -25,13 +33,39 @@ def _copy_repo(dst: Path) -> None:
             shutil.copy2(src, dst / f)
 
 
+#: A ``sitecustomize`` for every Python process of the run (dvc, the runner, the notebook
+#: kernels, the workers): a connect to anything but the loopback interface raises and is logged.
+_NETGUARD = """
+import os, socket
+_log = os.environ["ROBMRAG_NETGUARD_LOG"]
+_connect = socket.socket.connect
+
+def _guarded(self, address):
+    if self.family in (socket.AF_INET, socket.AF_INET6):
+        host = str(address[0])
+        if not (host.startswith("127.") or host in ("::1", "localhost")):
+            with open(_log, "a") as f:
+                f.write(f"{os.getpid()} {address}\\n")
+            raise OSError(f"network access blocked by the test: {address}")
+    return _connect(self, address)
+
+socket.socket.connect = _guarded
+"""
+
+
 def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
     pytest.importorskip("sapien")
     repo = tmp_path / "repo"
     repo.mkdir()
     _copy_repo(repo)
     shutil.copy2(repo / "profiles" / "tiny.yaml", repo / "params.yaml")
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    guard = tmp_path / "netguard"
+    guard.mkdir()
+    (guard / "sitecustomize.py").write_text(_NETGUARD)
+    net_log = tmp_path / "network_attempts.log"
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+           "PYTHONPATH": os.pathsep.join([str(guard), os.environ.get("PYTHONPATH", "")]),
+           "ROBMRAG_NETGUARD_LOG": str(net_log)}
     git = ["git", "-c", "user.name=t", "-c", "user.email=t@t"]
     subprocess.run([*git, "init", "-q"], cwd=repo, check=True)
     subprocess.run([*git, "add", "-A"], cwd=repo, check=True)
@@ -73,3 +107,57 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
 
     status = subprocess.run([*dvc, "status"], cwd=repo, env=env, capture_output=True, text=True)
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
+
+    _kill_and_resume_evaluation(repo, env, testset["episodes"])
+    # no process of the whole run tried to reach the network
+    assert not net_log.exists(), net_log.read_text()[:2000]
+
+
+#: Row fields that do not depend on timing (what a resumed run must reproduce exactly).
+_OUTCOME_FIELDS = ("episode_id", "method", "reference_id", "pred_row", "pred_col", "pred_up",
+                   "pred_fwd", "success@0.01", "success@0.03", "success@0.1", "failure", "dq")
+
+
+def _complete_rows(path: Path) -> list[dict]:
+    """The complete JSON rows of an evaluation log (a line cut by a kill is skipped)."""
+    rows = []
+    for line in path.read_text().splitlines()[1:]:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            pass
+    return rows
+
+
+def _kill_and_resume_evaluation(repo: Path, env: dict, n_episodes: int) -> None:
+    """SIGKILL evaluate@zero_shot after two episodes, re-run it: the rows written before the
+    kill are kept, the rest are done once, and every outcome equals the uninterrupted run's."""
+    rows_path = repo / "data/evaluate/zero_shot/rows.jsonl"
+    reference = {r["episode_id"]: r for r in _complete_rows(rows_path)}
+    assert len(reference) == n_episodes
+    rows_path.unlink()
+    cmd = [sys.executable, "-m", "robmrag.nb", "evaluate", "--item", "setting=zero_shot"]
+    proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and proc.poll() is None:
+        if rows_path.exists() and len(_complete_rows(rows_path)) >= 2:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = _complete_rows(rows_path)
+    assert 2 <= len(before) < n_episodes, f"killed after {len(before)} of {n_episodes} rows"
+
+    run = subprocess.run(cmd, cwd=repo, env=env, capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert f"resuming, {len(before)}/{n_episodes}" in run.stdout, run.stdout[-2000:]
+    after = _complete_rows(rows_path)
+    ids = [r["episode_id"] for r in after]
+    assert len(ids) == len(set(ids)) == n_episodes and set(ids) == set(reference)
+    by_id = {r["episode_id"]: r for r in after}
+    for r in before:  # nothing written before the kill was lost or redone
+        assert by_id[r["episode_id"]] == r
+    for eid, r in by_id.items():
+        assert {k: r.get(k) for k in _OUTCOME_FIELDS} == {
+            k: reference[eid].get(k) for k in _OUTCOME_FIELDS}, eid

@@ -119,3 +119,30 @@ def test_read_log_drops_rows_it_must_redo_and_rejects_a_bad_header(tmp_path) -> 
     assert list(keep) == [2]
     log.write_text("not json\n")
     assert read_log(log, "f", key=lambda r: r["id"]) == {}
+
+
+def test_ray_backend_gives_every_result_and_runs_the_initializer() -> None:
+    pytest.importorskip("ray")
+    with WorkerPool(_square_plus_offset, 2, _set_offset, (10,), backend="ray") as pool:
+        a = dict(pool.imap(range(5)))
+        b = dict(pool.imap([7]))
+    assert a == {i: i * i + 10 for i in range(5)} and b == {0: 59}
+
+
+def test_unknown_backend_is_an_error() -> None:
+    with pytest.raises(ValueError, match="base.backend"):
+        WorkerPool(_square_plus_seed, 2, backend="dask")
+    with pytest.raises(ConfigError, match="base.backend"):
+        build_section("base", BaseConfig, {"backend": "dask"})
+
+
+_OFFSET = 0
+
+
+def _set_offset(v: int) -> None:
+    global _OFFSET
+    _OFFSET = v
+
+
+def _square_plus_offset(x: int) -> int:
+    return x * x + _OFFSET

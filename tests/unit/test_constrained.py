@@ -1,0 +1,125 @@
+"""Answer-format-constrained decoding (robmrag.generate.constrained)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from robmrag.generate.answer import format_answer, parse_answer
+from robmrag.generate.config import GeneratorConfig
+from robmrag.generate.constrained import (
+    AnswerAutomaton,
+    AnswerFormatLogitsProcessor,
+    answer_pattern,
+)
+from robmrag.generate.embedded import build_embedded, default_corpus
+from robmrag.generate.mllm import MLLMGenerator
+from robmrag.generate.train import synthetic_pose_examples
+from robmrag.sim.types import PoseAction
+
+SIDE = 56
+
+
+def _random_action(rng: np.random.Generator) -> PoseAction:
+    up = rng.normal(size=3)
+    fwd = rng.normal(size=3)
+    return PoseAction((float(rng.uniform(0, 99)), float(rng.uniform(0, 99))),
+                      tuple(up / np.linalg.norm(up)), tuple(fwd / np.linalg.norm(fwd)))
+
+
+def test_pattern_accepts_every_canonical_answer() -> None:
+    nfa = AnswerAutomaton()
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        assert nfa.matches(format_answer(_random_action(rng), 100, 100))
+    assert len([it for it in answer_pattern() if it.optional]) == 6  # six signed components
+
+
+@pytest.mark.parametrize("text", [
+    "",
+    "Contact point is (0.58, 0.58)",  # unfinished
+    "Contact point is (0.58, 0.58), gripper up direction is [0.0.0.0], gripper forward "
+    "direction is [0.5, 0.1, 0.2].",  # a malformed number (a real pre-fix model output)
+    "Contact point is (-0.58, 0.58), gripper up direction is [0.00, 0.00, 1.00], gripper "
+    "forward direction is [1.00, 0.00, 0.00].",  # a negative point coordinate
+    "Contact point is (0.58, 0.58), gripper up direction is [0.00, 0.00, 1.00], gripper "
+    "forward direction is [1.00, 0.00, 0.00].!",  # text after the end
+    "contact point is (0.58, 0.58), gripper up direction is [0.00, 0.00, 1.00], gripper "
+    "forward direction is [1.00, 0.00, 0.00].",  # other capitalisation
+])
+def test_pattern_rejects_malformed(text: str) -> None:
+    assert not AnswerAutomaton().matches(text)
+
+
+class _CharTokenizer:
+    """Tokens: single characters, a few multi-character words, and an end marker."""
+
+    def __init__(self) -> None:
+        words = ["Contact", " point", " is", " gripper", " direction", "0.", "ab", "<e>"]
+        self.vocab = [chr(c) for c in range(32, 127)] + words
+
+    def __len__(self) -> int:
+        return len(self.vocab)
+
+    def decode(self, ids: list[int], **_: object) -> str:
+        return "".join(self.vocab[i] for i in ids)
+
+
+def test_processor_masks_all_but_pattern_continuations() -> None:
+    tok = _CharTokenizer()
+    eos = tok.vocab.index("<e>")
+    proc = AnswerFormatLogitsProcessor(tok, prompt_length=2, eos_token_ids=[eos])
+    prompt = [tok.vocab.index("a"), tok.vocab.index("b")]
+    scores = torch.zeros(1, len(tok))
+    out = proc(torch.tensor([prompt]), scores)
+    allowed = {tok.vocab[i] for i in torch.nonzero(torch.isfinite(out[0])).flatten().tolist()}
+    assert allowed == {"C", "Contact"}  # only the start of the template
+    # inside the point's first number: after "(" only 0 / 1 (or "0." as one token)
+    text = "Contact point is ("
+    ids = prompt + [tok.vocab.index(c) for c in text]
+    out = proc(torch.tensor([ids]), torch.zeros(1, len(tok)))
+    allowed = {tok.vocab[i] for i in torch.nonzero(torch.isfinite(out[0])).flatten().tolist()}
+    assert allowed == {"0", "1", "0."}
+    # a direction component may start with a minus
+    text = ("Contact point is (0.58, 0.58), gripper up direction is [")
+    ids = prompt + [tok.vocab.index(c) for c in text]
+    out = proc(torch.tensor([ids]), torch.zeros(1, len(tok)))
+    allowed = {tok.vocab[i] for i in torch.nonzero(torch.isfinite(out[0])).flatten().tolist()}
+    assert allowed == {"-", "0", "1", "0."}
+    # after the complete answer: only the end token
+    full = format_answer(PoseAction((10.0, 20.0), (0, 0, 1), (1, 0, 0)), 100, 100)
+    ids = prompt + [tok.vocab.index(c) for c in full]
+    out = proc(torch.tensor([ids]), torch.zeros(1, len(tok)))
+    assert torch.nonzero(torch.isfinite(out[0])).flatten().tolist() == [eos]
+
+
+def test_constrained_random_model_always_writes_the_format(tmp_path: Path) -> None:
+    """A random (untrained) embedded model under answer_format decoding: every answer matches
+    the template; unconstrained, the same model writes no parseable answer."""
+    torch.set_num_threads(1)
+    build_embedded(tmp_path, size="xs", image_side=SIDE,
+                   corpus_texts=default_corpus(n_prompts=16, seed=0), seed=0,
+                   pose_head_hidden=32)
+    inputs = [ex.input for ex in synthetic_pose_examples(3, SIDE, seed=3)]
+    cfg = GeneratorConfig(checkpoint=str(tmp_path), device="cpu", dtype="float32",
+                          max_new_tokens=160, batch_size=3, decoding="answer_format")
+    res = MLLMGenerator(cfg).generate_batch(inputs)
+    nfa = AnswerAutomaton()
+    for r, inp in zip(res, inputs, strict=True):
+        assert nfa.matches(r.text), r.text
+        p = parse_answer(r.text, *inp.size)
+        assert p.ok == r.parse.ok
+    free = MLLMGenerator(GeneratorConfig(checkpoint=str(tmp_path), device="cpu",
+                                         dtype="float32", max_new_tokens=40,
+                                         decoding="free")).generate_batch(inputs)
+    assert not any(nfa.matches(r.text) for r in free)
+
+
+def test_decoding_is_validated() -> None:
+    from robmrag.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="generator.decoding"):
+        GeneratorConfig(decoding="beam")
