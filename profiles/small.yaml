@@ -162,7 +162,7 @@ generator:
 
 # Generic pretraining of the embedded model on the KB's train sim records: object naming and point
 # affordance questions, never a pose (data rules: robmrag/generate/datasets.py). Small: the xs model;
-# pretrain + finetune take about 10 minutes on 2 CPU cores.
+# pretrain + finetune take about 5 minutes on 2 idle CPU cores.
 pretrain:
   model_size: xs
   image_side: 112
@@ -188,7 +188,7 @@ pretrain:
 # its MLP and lm_head too (EMBEDDED_LORA_TARGETS: its random frozen output layer bounds the logits
 # of attention-only adapters); a real Qwen2-VL would use [q_proj, k_proj, v_proj, o_proj].
 finetune:
-  steps: 450
+  steps: 900
   batch_size: 2
   lr: 0.001
   warmup_steps: 20

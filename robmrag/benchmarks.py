@@ -41,6 +41,82 @@ def _testset_items(P, n_per_category: int) -> list | None:
     return items
 
 
+def _bench_items(P, n_per_category: int, tmp: Path) -> tuple[list, str]:
+    """``n_per_category`` frozen test episodes per category, or fresh draws from test instances
+    (the library's, or a small one built in ``tmp``) when there is no test set."""
+    from robmrag.assets import category_names, iter_assets
+    from robmrag.sim.episodes import sample_episode
+
+    items = _testset_items(P, n_per_category)
+    if items is not None:
+        return items, "testset"
+    index, root = _library(P, tmp)
+    items = []
+    for c_i, cat in enumerate(category_names()):
+        assets = list(iter_assets(index, root, split="test", category=cat))
+        for k in range(n_per_category if assets else 0):
+            a = assets[k % len(assets)]
+            rng = np.random.default_rng([P.base.seed, 99, c_i, k])
+            items.append((a, sample_episode(a, rng, P.episodes, f"bench/{a.key}/{k}",
+                                            camera=P.camera)))
+    return items, "fresh draws"
+
+
+def bench_scaling_cli(params_file: str = "params.yaml", n_per_category: int = 2,
+                      workers: tuple[int, ...] = (1, 2),
+                      figure: str | Path = "reports/figures/sim_scaling.png",
+                      metrics: str | Path = "reports/metrics/bench_scaling.json") -> dict:
+    """``robmrag bench scaling``: episodes per second on 1, 2, ... long-lived workers (the same
+    episodes each time), written to ``metrics`` and drawn to ``figure``."""
+    import json
+
+    from robmrag.config import load_params
+    from robmrag.sim.bench import bench_sim_scaling
+
+    _, P = load_params(params_file)
+    with tempfile.TemporaryDirectory() as tmp:
+        items, source = _bench_items(P, n_per_category, Path(tmp))
+        res = bench_sim_scaling(items, workers, scene_cfg=P.scene, rollout_cfg=P.rollout,
+                                sampling_cfg=P.episodes)
+    res["episodes_from"] = source
+    res["profile"] = P.base.profile
+    m = Path(metrics)
+    m.parent.mkdir(parents=True, exist_ok=True)
+    m.write_text(json.dumps(res, indent=2))
+    res["figure"] = str(plot_sim_scaling(res, figure))
+    return res
+
+
+def plot_sim_scaling(res: dict, path: str | Path) -> Path:
+    """Episodes per second against workers, with the ideal linear line from one worker."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = res["points"]
+    w = [p["workers"] for p in pts]
+    eps = [p["episodes_per_s"] for p in pts]
+    fig, ax = plt.subplots(figsize=(4.4, 3.2), dpi=130)
+    ax.plot(w, [eps[0] / w[0] * x for x in w], ls="--", color="grey", lw=0.8, label="linear")
+    ax.plot(w, eps, marker="o", lw=2, label="measured")
+    for x, y in zip(w, eps, strict=True):
+        ax.annotate(f"{y:.2f}/s", (x, y), textcoords="offset points", xytext=(4, -10), fontsize=7)
+    ax.set_xticks(w)
+    ax.set_xlabel("long-lived workers (one core each)")
+    ax.set_ylabel("episodes per second")
+    h = res["host"]
+    ax.set_title(f"Simulator throughput, {pts[0]['n']} released-protocol episodes\n"
+                 f"{h['cpus']} CPUs, {h['machine']}, lavapipe/GPU as available", fontsize=8)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p)
+    plt.close(fig)
+    return p
+
+
 def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, workers: int = 2,
                   fresh: int = 4) -> dict:
     """``robmrag bench sim``: episode costs and, per category, the oracle and the naive policy
@@ -54,26 +130,12 @@ def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, wor
     """
     import json
 
-    from robmrag.assets import category_names, iter_assets
     from robmrag.config import load_params
     from robmrag.sim.bench import bench_sim
-    from robmrag.sim.episodes import sample_episode
 
     _, P = load_params(params_file)
     with tempfile.TemporaryDirectory() as tmp:
-        items = _testset_items(P, n_per_category)
-        source = "testset"
-        if items is None:
-            source = "fresh draws"
-            index, root = _library(P, Path(tmp))
-            items = []
-            for c_i, cat in enumerate(category_names()):
-                assets = list(iter_assets(index, root, split="test", category=cat))
-                for k in range(n_per_category):
-                    a = assets[k % len(assets)]
-                    rng = np.random.default_rng([P.base.seed, 99, c_i, k])
-                    items.append((a, sample_episode(a, rng, P.episodes, f"bench/{a.key}/{k}",
-                                                    camera=P.camera)))
+        items, source = _bench_items(P, n_per_category, Path(tmp))
         res = bench_sim(items, scene_cfg=P.scene, rollout_cfg=P.rollout, sampling_cfg=P.episodes,
                         n_workers=workers, n_fresh=fresh)
     res["episodes_from"] = source

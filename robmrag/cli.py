@@ -28,7 +28,12 @@ def _cmd_categories(_: argparse.Namespace) -> None:
 def _cmd_bench(args: argparse.Namespace) -> None:
     whats = ["sim", "retrieval", "refine"] if args.what == "all" else [args.what]
     for what in whats:
-        if what == "sim":
+        if what == "scaling":
+            from robmrag.benchmarks import bench_scaling_cli
+
+            result = bench_scaling_cli(params_file=args.params, n_per_category=args.n,
+                                       workers=tuple(args.workers_list))
+        elif what == "sim":
             from robmrag.benchmarks import bench_sim_cli
 
             result = bench_sim_cli(params_file=args.params, n_per_category=args.n,
@@ -55,12 +60,14 @@ def main(argv: list[str] | None = None) -> None:
     ca = sub.add_parser("categories", help="list the 30 categories")
     ca.set_defaults(func=_cmd_categories)
     be = sub.add_parser("bench", help="benchmarks; each prints one JSON line")
-    be.add_argument("what", nargs="?", default="all", choices=["all", "sim", "retrieval", "refine"])
+    be.add_argument("what", nargs="?", default="all", choices=["all", "sim", "retrieval", "refine", "scaling"])
     be.add_argument("--params", default="params.yaml")
     be.add_argument("--n", type=int, default=4, help="episodes per category")
     be.add_argument("--workers", type=int, default=2)
     be.add_argument("--fresh", type=int, default=4,
                     help="episodes to time as a fresh process each (the released harness)")
+    be.add_argument("--workers-list", type=int, nargs="+", default=[1, 2],
+                    help="worker counts of 'scaling' (episodes/s against workers)")
     be.set_defaults(func=_cmd_bench)
     args = ap.parse_args(argv)
     args.func(args)

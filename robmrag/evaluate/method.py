@@ -140,7 +140,8 @@ class RobMRAGMethod:
         out = {f"encoder_{k}": e.describe() for k, e in self.retriever.encoders.items()}
         out["generator"] = (self.generator.describe() if hasattr(self.generator, "describe")
                             else f"MLLM {self.spec.checkpoint}"
-                            + (f" + LoRA {self.spec.adapter}" if self.spec.adapter else ""))
+                            + (f" + LoRA {self.spec.adapter}" if self.spec.adapter else "")
+                            + f", {self.generator.cfg.decoding} decoding")
         out["reconstruction"] = "RGB-D Gaussian lifting (stand-in for TRELLIS)"
         out["renderer"] = f"gsplat ({self.P.refine.backend})"
         return out

@@ -151,6 +151,61 @@ def _per_category(rows: list[dict], deltas: Sequence[float]) -> dict:
     return out
 
 
+def _pool_run(items: Sequence[Item], cfgs: tuple, n_workers: int, lp_threads: int,
+              naive: bool) -> tuple[list[dict], float, list[dict]]:
+    """Oracle episodes of ``items`` on ``n_workers`` warmed-up long-lived workers (one core
+    each): their rows, the wall seconds of that batch alone (start-up excluded), and the naive
+    policy's rows on the same items if asked."""
+    ctx = get_context("spawn")
+    counter, ready = ctx.Value("i", 0), ctx.Value("i", 0)
+    with ProcessPoolExecutor(
+        n_workers,
+        mp_context=ctx,
+        initializer=_init_pool_worker,
+        initargs=(cfgs, lp_threads, n_workers, items[0], counter, ready),
+    ) as ex:
+        futs = [ex.submit(time.sleep, 0.0) for _ in range(n_workers)]  # start every worker
+        while ready.value < n_workers:
+            time.sleep(0.05)
+        for f in futs:
+            f.result()
+        t0 = time.perf_counter()
+        rows = list(ex.map(_map_worker, [(it, "oracle") for it in items]))
+        wall = time.perf_counter() - t0
+        naive_rows = list(ex.map(_map_worker, [(it, "naive") for it in items])) if naive else []
+    return rows, wall, naive_rows
+
+
+def bench_sim_scaling(items: Sequence[Item], workers: Sequence[int] = (1, 2), *,
+                      scene_cfg: SceneConfig | None = None,
+                      rollout_cfg: RolloutConfig | None = None,
+                      sampling_cfg: EpisodeSamplingConfig | None = None,
+                      lp_threads: int = 1) -> dict:
+    """Episodes per second of the same ``items`` on 1, 2, ... long-lived workers.
+
+    Returns:
+        ``host`` and ``points``: one ``{workers, episodes_per_s, wall_s, n, speedup,
+        efficiency}`` per worker count (speedup and efficiency against the first count).
+    """
+    if not items:
+        raise ValueError("bench_sim_scaling needs at least one (asset, episode)")
+    cfgs = (scene_cfg or SceneConfig(), rollout_cfg or RolloutConfig(),
+            sampling_cfg or EpisodeSamplingConfig())
+    points = []
+    for w in workers:
+        rows, wall, _ = _pool_run(items, cfgs, w, lp_threads, naive=False)
+        points.append({"workers": w, "n": len(items), "wall_s": wall,
+                       "episodes_per_s": len(items) / wall,
+                       "n_crashed": sum(r["failure"] == "crash" for r in rows)})
+    base = points[0]["episodes_per_s"] / points[0]["workers"]
+    for pt in points:
+        pt["speedup"] = pt["episodes_per_s"] / points[0]["episodes_per_s"]
+        pt["efficiency"] = pt["episodes_per_s"] / (base * pt["workers"])
+    return {"host": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                     "machine": platform.machine(), "lp_num_threads": lp_threads},
+            "points": points}
+
+
 def bench_sim(
     items: Sequence[Item],
     *,
@@ -224,22 +279,7 @@ def bench_sim(
             fresh_t.append(time.perf_counter() - t0)
 
     # 3) throughput on n_workers long-lived workers
-    counter, ready = ctx.Value("i", 0), ctx.Value("i", 0)
-    with ProcessPoolExecutor(
-        n_workers,
-        mp_context=ctx,
-        initializer=_init_pool_worker,
-        initargs=(cfgs, lp_threads, n_workers, warm, counter, ready),
-    ) as ex:
-        futs = [ex.submit(time.sleep, 0.0) for _ in range(n_workers)]  # start every worker
-        while ready.value < n_workers:
-            time.sleep(0.05)
-        for f in futs:
-            f.result()
-        t0 = time.perf_counter()
-        pool_rows = list(ex.map(_map_worker, [(it, "oracle") for it in items]))
-        pool_wall = time.perf_counter() - t0
-        naive_rows = list(ex.map(_map_worker, [(it, "naive") for it in items])) if naive else []
+    pool_rows, pool_wall, naive_rows = _pool_run(items, cfgs, n_workers, lp_threads, naive)
 
     ll = _stats(long_t)
     for k in ("reset_s", "execute_s", "final_render_s"):
