@@ -80,11 +80,20 @@ def bench_scaling_cli(params_file: str = "params.yaml", n_per_category: int = 2,
                                 sampling_cfg=P.episodes)
     res["episodes_from"] = source
     res["profile"] = P.base.profile
+    res["host"]["render_device"] = render_device()
     m = Path(metrics)
     m.parent.mkdir(parents=True, exist_ok=True)
     m.write_text(json.dumps(res, indent=2))
     res["figure"] = str(plot_sim_scaling(res, figure))
     return res
+
+
+def render_device() -> str:
+    """The first line of SAPIEN's device summary (``GPU: llvmpipe ...`` under lavapipe)."""
+    import sapien
+
+    lines = sapien.render.get_device_summary().strip().splitlines()
+    return lines[0].strip() if lines else "unknown"
 
 
 def plot_sim_scaling(res: dict, path: str | Path) -> Path:
@@ -98,8 +107,9 @@ def plot_sim_scaling(res: dict, path: str | Path) -> Path:
     w = [p["workers"] for p in pts]
     eps = [p["episodes_per_s"] for p in pts]
     fig, ax = plt.subplots(figsize=(4.4, 3.2), dpi=130)
-    ax.plot(w, [eps[0] / w[0] * x for x in w], ls="--", color="grey", lw=0.8, label="linear")
     ax.plot(w, eps, marker="o", lw=2, label="measured")
+    ax.plot(w, [eps[0] / w[0] * x for x in w], ls="--", color="black", lw=1,
+            label="linear from 1 worker")
     for x, y in zip(w, eps, strict=True):
         ax.annotate(f"{y:.2f}/s", (x, y), textcoords="offset points", xytext=(4, -10), fontsize=7)
     ax.set_xticks(w)
@@ -107,7 +117,8 @@ def plot_sim_scaling(res: dict, path: str | Path) -> Path:
     ax.set_ylabel("episodes per second")
     h = res["host"]
     ax.set_title(f"Simulator throughput, {pts[0]['n']} released-protocol episodes\n"
-                 f"{h['cpus']} CPUs, {h['machine']}, lavapipe/GPU as available", fontsize=8)
+                 f"{h['cpus']} CPUs ({h['machine']}), render device {h.get('render_device', '?')}",
+                 fontsize=7)
     ax.legend(fontsize=7)
     fig.tight_layout()
     p = Path(path)

@@ -146,3 +146,13 @@ def _set_offset(v: int) -> None:
 
 def _square_plus_offset(x: int) -> int:
     return x * x + _OFFSET
+
+
+def test_sim_scaling_figure_is_drawn(tmp_path) -> None:
+    from robmrag.benchmarks import plot_sim_scaling
+
+    res = {"host": {"cpus": 2, "machine": "x86_64", "render_device": "GPU: llvmpipe"},
+           "points": [{"workers": 1, "n": 4, "episodes_per_s": 2.0},
+                      {"workers": 2, "n": 4, "episodes_per_s": 3.9}]}
+    out = plot_sim_scaling(res, tmp_path / "s.png")
+    assert out.stat().st_size > 5_000
