@@ -11,24 +11,24 @@ tokens) by its own scores, but cannot leave the format; after the final ``.`` on
 is allowed. This is the structured-output decoding of grammar-constrained generation, restricted
 to one template; it mirrors the masked-number training of :func:`~robmrag.generate.train.
 finetune_lora` (the template is given, the numbers are predicted). The answer still goes through
-:func:`~robmrag.generate.answer.parse_answer`, which can still reject it (a point coordinate above
-1, a zero direction, forward parallel to up); ``generator.decoding: free`` (the paper's way)
-leaves decoding unconstrained.
+:func:`~robmrag.generate.answer.parse_answer`, which can still reject it (a zero direction,
+forward parallel to up, a point on the image's far edge); ``generator.decoding: free`` (the
+paper's way) leaves decoding unconstrained.
 
-Pattern of one number (a "slot"): the point's two coordinates are ``[01].dd``, a direction's
-components ``-?[01].dd``. The literal text between slots is taken from :func:`format_answer` of a
-fixed action, so the pattern follows any change of the canonical format.
+Pattern of one number (a "slot"): ``0.dd`` or ``1.00`` (the point's normalised coordinates and
+the unit directions' components all lie in ``[-1, 1]``), direction components with an optional
+``-``. The literal text between slots is taken from :func:`format_answer` of a fixed action, so
+the pattern follows any change of the canonical format.
 
-Implementation: a character NFA over the pattern (items = character sets, some optional); a
-token is allowed in a state set if all its characters can be consumed from it. The allowed mask
-depends only on the state set, so it is computed once per state set and cached (a template has a
-few hundred), which keeps the per-step cost to a lookup even for a 150k-token vocabulary.
+Implementation: a character NFA (states with character-set edges and epsilon edges); a token is
+allowed in a state set if all its characters can be consumed from it. The allowed mask depends
+only on the state set, so it is computed once per state set and cached (a template has a few
+hundred), which keeps the per-step cost to a lookup even for a 150k-token vocabulary.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -40,67 +40,83 @@ from robmrag.sim.types import PoseAction
 DIGITS = frozenset("0123456789")
 
 
-@dataclass(frozen=True)
-class Item:
-    """One position of the pattern: the characters it accepts; ``optional`` may be skipped."""
-
-    chars: frozenset[str]
-    optional: bool = False
-
-
-def _slot(signed: bool) -> list[Item]:
-    head = [Item(frozenset("-"), optional=True)] if signed else []
-    return head + [Item(frozenset("01")), Item(frozenset(".")), Item(DIGITS), Item(DIGITS)]
-
-
-def answer_pattern() -> list[Item]:
-    """The canonical answer as a list of :class:`Item` (literal characters and number slots).
-
-    The literals come from :func:`format_answer` of a fixed action; its first two numbers are the
-    point (unsigned slots), the other six the direction components (signed slots).
-    """
-    text = format_answer(PoseAction((10.0, 20.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)), 100, 100)
-    spans = number_spans(text, merge_spaced_digits=False)
-    if len(spans) != 8:
-        raise AssertionError(f"canonical answer has {len(spans)} numbers, expected 8: {text!r}")
-    items: list[Item] = []
-    pos = 0
-    for k, (s, e) in enumerate(spans):
-        items += [Item(frozenset(c)) for c in text[pos:s]]
-        items += _slot(signed=k >= 2)
-        pos = e
-    items += [Item(frozenset(c)) for c in text[pos:]]
-    return items
-
-
 class AnswerAutomaton:
-    """A character NFA over :func:`answer_pattern` (states: the index of the next item)."""
+    """A character NFA of the canonical answer (see the module docstring).
 
-    def __init__(self, items: Sequence[Item] | None = None) -> None:
-        self.items = list(items) if items is not None else answer_pattern()
-        self.end = len(self.items)
-        self.alphabet = frozenset().union(*(it.chars for it in self.items))
+    States are integers; ``edges[s]`` lists ``(characters, next_state)`` and ``eps[s]`` the
+    states reachable from ``s`` without a character. :meth:`step` consumes text from a state
+    set; the answer is complete when :attr:`end` is in the set.
+    """
 
+    def __init__(self) -> None:
+        self.edges: list[list[tuple[frozenset[str], int]]] = []
+        self.eps: list[list[int]] = []
+        start = self._new()
+        end = self._build(start)
+        self.start_state, self.end = start, end
+        self.alphabet = frozenset().union(*(cs for es in self.edges for cs, _ in es))
+
+    # ------------------------------------------------------------------------- construction
+    def _new(self) -> int:
+        self.edges.append([])
+        self.eps.append([])
+        return len(self.edges) - 1
+
+    def _chain(self, s: int, charsets: Sequence[frozenset[str]]) -> int:
+        for cs in charsets:
+            n = self._new()
+            self.edges[s].append((cs, n))
+            s = n
+        return s
+
+    def _number(self, s: int, signed: bool) -> int:
+        """``[-]0.dd`` or ``[-]1.00`` from ``s``; returns the state after it."""
+        if signed:
+            m = self._new()
+            self.edges[s].append((frozenset("-"), m))
+            self.eps[s].append(m)
+            s = m
+        end = self._new()
+        one = frozenset
+        for head, tail in (("0", (DIGITS, DIGITS)), ("1", (one("0"), one("0")))):
+            e = self._chain(s, (one(head), one("."), *tail))
+            self.eps[e].append(end)
+        return end
+
+    def _build(self, s: int) -> int:
+        text = format_answer(PoseAction((10.0, 20.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)), 100, 100)
+        spans = number_spans(text, merge_spaced_digits=False)
+        if len(spans) != 8:
+            raise AssertionError(f"canonical answer has {len(spans)} numbers, expected 8: "
+                                 f"{text!r}")
+        pos = 0
+        for k, (a, b) in enumerate(spans):
+            s = self._chain(s, [frozenset(c) for c in text[pos:a]])
+            s = self._number(s, signed=k >= 2)  # the point first, then six components
+            pos = b
+        return self._chain(s, [frozenset(c) for c in text[pos:]])
+
+    # ------------------------------------------------------------------------- running
     def closure(self, states: frozenset[int]) -> frozenset[int]:
-        """``states`` plus every state reachable by skipping optional items."""
+        """``states`` plus every state reachable from them by epsilon edges."""
         out = set(states)
         todo = list(states)
         while todo:
-            i = todo.pop()
-            if i < self.end and self.items[i].optional and i + 1 not in out:
-                out.add(i + 1)
-                todo.append(i + 1)
+            for n in self.eps[todo.pop()]:
+                if n not in out:
+                    out.add(n)
+                    todo.append(n)
         return frozenset(out)
 
     @property
     def start(self) -> frozenset[int]:
         """The state set before any character."""
-        return self.closure(frozenset({0}))
+        return self.closure(frozenset({self.start_state}))
 
     def step(self, states: frozenset[int], text: str) -> frozenset[int]:
         """The state set after consuming ``text`` (empty: ``text`` cannot continue the answer)."""
         for ch in text:
-            nxt = {i + 1 for i in states if i < self.end and ch in self.items[i].chars}
+            nxt = {n for s in states for cs, n in self.edges[s] if ch in cs}
             if not nxt:
                 return frozenset()
             states = self.closure(frozenset(nxt))
@@ -129,7 +145,7 @@ class AnswerFormatLogitsProcessor(LogitsProcessor):
         tokenizer: The checkpoint's tokenizer.
         prompt_length: Length of the (left-padded) prompt rows; later positions are the answer.
         eos_token_ids: The end token(s); allowed only once the answer is complete, and then alone.
-        automaton: The pattern (default: :func:`answer_pattern`).
+        automaton: The pattern (default: :class:`AnswerAutomaton`).
         strings: Token strings (default: :func:`token_strings`; pass them to share the cost).
     """
 
@@ -190,7 +206,5 @@ class AnswerFormatLogitsProcessor(LogitsProcessor):
 __all__ = [
     "AnswerAutomaton",
     "AnswerFormatLogitsProcessor",
-    "Item",
-    "answer_pattern",
     "token_strings",
 ]

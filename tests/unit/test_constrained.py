@@ -10,11 +10,7 @@ import torch
 
 from robmrag.generate.answer import format_answer, parse_answer
 from robmrag.generate.config import GeneratorConfig
-from robmrag.generate.constrained import (
-    AnswerAutomaton,
-    AnswerFormatLogitsProcessor,
-    answer_pattern,
-)
+from robmrag.generate.constrained import AnswerAutomaton, AnswerFormatLogitsProcessor
 from robmrag.generate.embedded import build_embedded, default_corpus
 from robmrag.generate.mllm import MLLMGenerator
 from robmrag.generate.train import synthetic_pose_examples
@@ -35,7 +31,6 @@ def test_pattern_accepts_every_canonical_answer() -> None:
     rng = np.random.default_rng(0)
     for _ in range(200):
         assert nfa.matches(format_answer(_random_action(rng), 100, 100))
-    assert len([it for it in answer_pattern() if it.optional]) == 6  # six signed components
 
 
 @pytest.mark.parametrize("text", [
@@ -45,6 +40,10 @@ def test_pattern_accepts_every_canonical_answer() -> None:
     "direction is [0.5, 0.1, 0.2].",  # a malformed number (a real pre-fix model output)
     "Contact point is (-0.58, 0.58), gripper up direction is [0.00, 0.00, 1.00], gripper "
     "forward direction is [1.00, 0.00, 0.00].",  # a negative point coordinate
+    "Contact point is (1.15, 0.58), gripper up direction is [0.00, 0.00, 1.00], gripper "
+    "forward direction is [1.00, 0.00, 0.00].",  # a normalised coordinate above 1
+    "Contact point is (0.15, 0.58), gripper up direction is [0.00, 0.00, 1.41], gripper "
+    "forward direction is [1.00, 0.00, 0.00].",  # a unit-vector component above 1
     "Contact point is (0.58, 0.58), gripper up direction is [0.00, 0.00, 1.00], gripper "
     "forward direction is [1.00, 0.00, 0.00].!",  # text after the end
     "contact point is (0.58, 0.58), gripper up direction is [0.00, 0.00, 1.00], gripper "
@@ -83,6 +82,10 @@ def test_processor_masks_all_but_pattern_continuations() -> None:
     out = proc(torch.tensor([ids]), torch.zeros(1, len(tok)))
     allowed = {tok.vocab[i] for i in torch.nonzero(torch.isfinite(out[0])).flatten().tolist()}
     assert allowed == {"0", "1", "0."}
+    ids = prompt + [tok.vocab.index(c) for c in text + "1."]
+    out = proc(torch.tensor([ids]), torch.zeros(1, len(tok)))
+    allowed = {tok.vocab[i] for i in torch.nonzero(torch.isfinite(out[0])).flatten().tolist()}
+    assert allowed == {"0"}  # 1.00 at most
     # a direction component may start with a minus
     text = ("Contact point is (0.58, 0.58), gripper up direction is [")
     ids = prompt + [tok.vocab.index(c) for c in text]
