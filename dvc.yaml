@@ -35,6 +35,7 @@ stages:
       - robmrag/sim
       - robmrag/assets
       - robmrag/parallel.py
+      - robmrag/runlog.py
       - robmrag/config.py
     params:
       - base
@@ -65,6 +66,7 @@ stages:
       - robmrag/assets
       - robmrag/encoders
       - robmrag/parallel.py
+      - robmrag/runlog.py
       - robmrag/progress.py
       - robmrag/config.py
     params:
@@ -162,6 +164,7 @@ stages:
         - robmrag/encoders
         - robmrag/sim
         - robmrag/parallel.py
+        - robmrag/runlog.py
         - robmrag/config.py
       params:
         - base
@@ -207,6 +210,7 @@ stages:
         - robmrag/sim
         - robmrag/data/categories.yaml
         - robmrag/parallel.py
+        - robmrag/runlog.py
         - robmrag/config.py
       params:
         - base

@@ -2,14 +2,37 @@
 
 Line 1 is ``{"fingerprint": ...}``; every other line is one finished item. A reader with another
 fingerprint gets nothing (the inputs changed, start over); a line cut by a crash is skipped, so
-that item is simply redone.
+that item is simply redone. A fingerprint covers the inputs and, through :func:`code_hash`, the
+source of the code that computes the items: a re-run after a crash resumes, a re-run after a
+code change starts over (DVC re-runs the stage then, and the log must not hand it old rows).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Callable, Hashable
 from pathlib import Path
+
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def code_hash(*parts: str) -> str:
+    """SHA-256 (16 hex) of the ``.py`` sources of these parts of the ``robmrag`` package.
+
+    Args:
+        parts: Subpackage folders or module files relative to the package (``"sim"``,
+            ``"parallel.py"``); folders are read recursively, in sorted order.
+    """
+    h = hashlib.sha256()
+    for part in parts:
+        target = _PACKAGE / part
+        files = sorted(target.rglob("*.py")) if target.is_dir() else [target]
+        for f in files:
+            h.update(str(f.relative_to(_PACKAGE)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def read_log(path: Path, fingerprint: str, key: Callable[[dict], Hashable],

@@ -29,6 +29,7 @@ import pandas as pd
 
 from robmrag.evaluate.method import MethodSpec
 from robmrag.parallel import WorkerPool
+from robmrag.runlog import code_hash
 from robmrag.sim.types import EpisodeSpec
 
 _WORLD: Any = None
@@ -112,8 +113,14 @@ def _run_episode(task: dict) -> dict:
     return row
 
 
+#: The package parts an evaluation row is computed by (as the evaluate stage's DVC deps).
+EVALUATION_CODE = ("evaluate", "retrieval", "refine", "generate", "encoders", "sim", "kb",
+                   "assets", "parallel.py", "config.py")
+
+
 def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "") -> str:
-    """Hash of what an evaluation's rows depend on."""
+    """Hash of what an evaluation's rows depend on: the method, the settings, the episodes, the
+    KB index and the source of the code that computes a row (:data:`EVALUATION_CODE`)."""
     kb_index = Path(P.base.data_dir) / "kb" / "index.parquet"
     blob = json.dumps({
         "spec": dataclasses.asdict(spec),
@@ -121,6 +128,7 @@ def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "")
                      ("scene", "camera", "episodes", "rollout", "retrieval", "refine", "encoders")},
         "episodes": [e["episode_id"] for e in episodes],
         "kb": hashlib.sha256(kb_index.read_bytes()).hexdigest() if kb_index.exists() else None,
+        "code": code_hash(*EVALUATION_CODE),
         "extra": extra,
     }, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -156,3 +156,17 @@ def test_sim_scaling_figure_is_drawn(tmp_path) -> None:
                       {"workers": 2, "n": 4, "episodes_per_s": 3.9}]}
     out = plot_sim_scaling(res, tmp_path / "s.png")
     assert out.stat().st_size > 5_000
+
+
+def test_code_hash_follows_the_source(tmp_path, monkeypatch) -> None:
+    import robmrag.runlog as R
+
+    assert R.code_hash("sim", "config.py") == R.code_hash("sim", "config.py")
+    assert R.code_hash("sim") != R.code_hash("kb")
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "a.py").write_text("x = 1\n")
+    (tmp_path / "b.py").write_text("y = 2\n")
+    monkeypatch.setattr(R, "_PACKAGE", tmp_path)
+    before = R.code_hash("pkg", "b.py")
+    (tmp_path / "pkg" / "a.py").write_text("x = 2\n")
+    assert R.code_hash("pkg", "b.py") != before
