@@ -14,7 +14,6 @@ import json
 from collections.abc import Callable, Hashable
 from pathlib import Path
 
-
 _PACKAGE = Path(__file__).resolve().parent
 
 
