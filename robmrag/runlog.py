@@ -34,6 +34,13 @@ def code_hash(*parts: str) -> str:
     return h.hexdigest()[:16]
 
 
+def fingerprint(payload: dict, code: tuple[str, ...]) -> str:
+    """The header fingerprint of a log: SHA-256 (16 hex) of ``payload`` (JSON, keys sorted,
+    other objects as ``str``) together with :func:`code_hash` of the ``code`` parts."""
+    blob = json.dumps({**payload, "code": code_hash(*code)}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
 def read_log(path: Path, fingerprint: str, key: Callable[[dict], Hashable],
              keep: Callable[[dict], bool] | None = None) -> dict[Hashable, dict]:
     """The finished items of a log written with ``fingerprint``, by ``key(row)``.

@@ -20,7 +20,6 @@ the KB fails the stage), and ``reports/metrics/kb.json`` and the KB browser figu
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import time
 import traceback
@@ -63,18 +62,25 @@ def kb_dir(P: Params) -> Path:
     return Path(P.base.data_dir) / "kb"
 
 
+#: The package parts a KB trial is computed by (as the kb stage's DVC deps).
+TRIAL_CODE = ("sim", "assets", "kb", "stages/kb.py", "stages/testset.py", "parallel.py",
+              "config.py")
+
+
 def fingerprint(P: Params, groups: dict[str, list[tuple]]) -> str:
     """A hash of everything a trial's result depends on (for safe resumption): the seed, the
     simulation sections, the stored-file settings and every group's instances (ids, folders,
-    content hashes). Test instances are not in it: they never enter a trial."""
-    blob = json.dumps({
+    content hashes), and the source of the code that runs a trial (:data:`TRIAL_CODE`). Test
+    instances are not in it: they never enter a trial."""
+    from robmrag.runlog import fingerprint as log_fingerprint
+
+    return log_fingerprint({
         "seed": P.base.seed,
         "sections": {s: dataclasses.asdict(getattr(P, s))
                      for s in ("scene", "camera", "episodes", "rollout")},
         "kb": {k: getattr(P.kb, k) for k in ("depth_dtype", "standin_min_arrow_ratio")},
         "groups": {k: [list(x) for x in v] for k, v in sorted(groups.items())},
-    }, sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    }, TRIAL_CODE)
 
 
 # ----------------------------------------------------------------------------- worker side

@@ -62,21 +62,27 @@ def testset_dir(P: Params) -> Path:
     return Path(P.base.data_dir) / "testset"
 
 
+#: The package parts a test-set trial is computed by (as the testset stage's DVC deps).
+TRIAL_CODE = ("sim", "assets", "stages/testset.py", "parallel.py", "config.py")
+
+
 def fingerprint(P: Params, index: pd.DataFrame, root: Path | None = None) -> str:
     """A hash of everything a trial's result depends on (for safe resumption): the seed, the
-    simulator sections, the library index and the test assets' URDF bytes."""
+    simulator sections, the library index, the test assets' URDF bytes and the source of the
+    code that runs a trial (:data:`TRIAL_CODE`)."""
     urdfs = hashlib.sha256()
     if root is not None:
         for rel in sorted(index[index.split == "test"].path):
             urdfs.update((Path(root) / rel / "mobility.urdf").read_bytes())
-    blob = json.dumps({
+    from robmrag.runlog import fingerprint as log_fingerprint
+
+    return log_fingerprint({
         "urdf": urdfs.hexdigest(),
         "seed": P.base.seed,
         "sections": {s: dataclasses.asdict(getattr(P, s))
                      for s in ("scene", "camera", "episodes", "rollout")},
         "index": index.sort_values(["category", "instance_id"]).to_dict("records"),
-    }, sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    }, TRIAL_CODE)
 
 
 # ----------------------------------------------------------------------------- worker side

@@ -170,3 +170,15 @@ def test_code_hash_follows_the_source(tmp_path, monkeypatch) -> None:
     before = R.code_hash("pkg", "b.py")
     (tmp_path / "pkg" / "a.py").write_text("x = 2\n")
     assert R.code_hash("pkg", "b.py") != before
+
+
+def test_log_fingerprint_covers_payload_and_code(tmp_path, monkeypatch) -> None:
+    import robmrag.runlog as R
+
+    (tmp_path / "m.py").write_text("a = 1\n")
+    monkeypatch.setattr(R, "_PACKAGE", tmp_path)
+    fp = R.fingerprint({"seed": 0}, ("m.py",))
+    assert fp == R.fingerprint({"seed": 0}, ("m.py",))
+    assert fp != R.fingerprint({"seed": 1}, ("m.py",))
+    (tmp_path / "m.py").write_text("a = 2\n")
+    assert fp != R.fingerprint({"seed": 0}, ("m.py",))
