@@ -32,7 +32,8 @@ def _cmd_bench(args: argparse.Namespace) -> None:
             from robmrag.benchmarks import bench_scaling_cli
 
             result = bench_scaling_cli(params_file=args.params, n_per_category=args.n,
-                                       workers=tuple(args.workers_list))
+                                       workers=tuple(args.workers_list),
+                                       figure=args.figure, metrics=args.metrics)
         elif what == "sim":
             from robmrag.benchmarks import bench_sim_cli
 
@@ -68,6 +69,10 @@ def main(argv: list[str] | None = None) -> None:
                     help="episodes to time as a fresh process each (the released harness)")
     be.add_argument("--workers-list", type=int, nargs="+", default=[1, 2],
                     help="worker counts of 'scaling' (episodes/s against workers)")
+    be.add_argument("--figure", default="reports/figures/sim_scaling.png",
+                    help="where 'scaling' draws its figure")
+    be.add_argument("--metrics", default="reports/metrics/bench_scaling.json",
+                    help="where 'scaling' writes its JSON")
     be.set_defaults(func=_cmd_bench)
     args = ap.parse_args(argv)
     args.func(args)

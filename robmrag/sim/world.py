@@ -1,8 +1,8 @@
 """The SAPIEN world of an episode: scene, object, camera and a flying Panda-hand suction gripper.
 
-One :class:`SimWorld` lives as long as its process. It holds the only
-``sapien.render.SapienRenderer`` (the first picture of a process costs seconds of lighting set-up
-on lavapipe, paid once) and builds a fresh scene per episode (about 7 ms), so that an episode is a
+One :class:`SimWorld` lives as long as its process. It draws with the process's only
+``sapien.render.SapienRenderer`` (:func:`process_renderer`; the first picture costs seconds of
+lighting set-up on lavapipe, paid once) and builds a fresh scene per episode (about 7 ms), so that an episode is a
 pure function of its :class:`~robmrag.sim.types.EpisodeSpec` and action.
 
 Gripper: the Franka Panda hand shipped by ``mani-skill`` (``hand.glb`` and two ``finger.glb``
@@ -50,12 +50,28 @@ def panda_dir() -> Path:
 
 
 _DOF_CACHE: dict[str, tuple[str, ...]] = {}
+_RENDERER: sapien.render.SapienRenderer | None = None
+
+
+def process_renderer() -> sapien.render.SapienRenderer:
+    """The process's one ``SapienRenderer``, created on first use (about 0.1 s).
+
+    It must exist before the process loads any URDF: SAPIEN's loader makes render materials, and
+    where it has to create the Vulkan context for them itself, on an NVIDIA GPU machine, that
+    fails with ``vk::createInstanceUnique: ErrorIncompatibleDriver``; a renderer made first
+    picks the GPU (or lavapipe) and the loader uses its context.
+    """
+    global _RENDERER
+    if _RENDERER is None:
+        _RENDERER = sapien.render.SapienRenderer()
+    return _RENDERER
 
 
 def dof_joint_names(asset: AssetInfo) -> tuple[str, ...]:
     """The names of the asset's active joints in SAPIEN qpos order (loaded once per process)."""
     key = str(asset.urdf_path)
     if key not in _DOF_CACHE:
+        process_renderer()  # before the URDF load (see process_renderer)
         scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
         loader = scene.create_urdf_loader()
         loader.fix_root_link = True
@@ -98,7 +114,7 @@ class SimWorld:
     def __init__(self, scene_cfg: SceneConfig | None = None, gripper_scale: float = 1.2) -> None:
         self.cfg = scene_cfg or SceneConfig()
         self.gripper_scale = gripper_scale
-        self.renderer = sapien.render.SapienRenderer()
+        self.renderer = process_renderer()
         self.scene: sapien.Scene | None = None
         self.episode: EpisodeSpec | None = None
         self.asset: AssetInfo | None = None

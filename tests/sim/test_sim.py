@@ -169,3 +169,28 @@ def test_sample_and_accept_episode(world, cabinet) -> None:
     acc = accept_episode(world, cabinet, _episode(cabinet), dataclasses.replace(cfg, max_trials=3))
     assert acc.accepted and acc.episode.target_link in ("drawer", "door")
     assert acc.episode.oracle_pixel != (-1, -1)
+
+
+def test_urdf_load_comes_after_the_process_renderer(cabinet) -> None:
+    """dof_joint_names in a fresh process makes the renderer first, and SimWorld shares it (a URDF
+    load that makes the Vulkan context itself fails on NVIDIA machines)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import pickle, sys\n"
+        "from robmrag.sim import world as W\n"
+        "asset = pickle.loads(sys.stdin.buffer.read())\n"
+        "assert W._RENDERER is None\n"
+        "names = W.dof_joint_names(asset)\n"
+        "first = W._RENDERER\n"
+        "assert first is not None\n"
+        "assert W.SimWorld().renderer is first\n"
+        "print(','.join(names))\n"
+    )
+    import pickle
+
+    out = subprocess.run([sys.executable, "-c", code], input=pickle.dumps(cabinet),
+                         capture_output=True, timeout=120)
+    assert out.returncode == 0, out.stderr.decode()[-2000:]
+    assert set(out.stdout.decode().strip().split(",")) == {"drawer_joint", "door_joint"}
