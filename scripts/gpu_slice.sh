@@ -9,7 +9,8 @@
 #      zero-shot evaluation of the paper-scale test set and `robmrag bench scaling` on 1..16 workers
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000: the largest KB whose trials fit beside the rest of a 30-minute
-# device budget) and the text encoder: WordLlama (19 MB, in .devwheels/b) instead of MiniLM, whose
+# device budget), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
+# and the text encoder: WordLlama (19 MB, in .devwheels/b) instead of MiniLM, whose
 # 88 MB weights cannot travel in one call beside SAPIEN (scripts/gpu_env.sh can join an archive
 # carried in pieces over several calls).
 set -u
@@ -18,13 +19,14 @@ call=${1:?usage: bash scripts/gpu_slice.sh 1|2}
 export TORCH_EXTENSIONS_DIR="$PWD/.devsite/torch_extensions"
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" .slice
 OVR=(base.data_dir=.slice "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
+     "testset.episodes_per_category=${TESTSET_PER_CATEGORY:-70}"
      "encoders.text={name: wordllama, device: cpu}")
 slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$2" "${OVR[@]}" \
   2>&1 | tee -a "$OUT/slice_call$call.log"; }
 case $call in
   1)
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
-    timeout 120 python3 -m robmrag.cli bench sim --workers 16 --n 2 --fresh 2 2>&1 \
+    timeout 120 python3 -m robmrag.cli bench sim --workers 16 --n ${BENCH_N:-2} --fresh 2 2>&1 \
       | tee "$OUT/bench_sim.log"
     slice 200 assets,testset
     slice "${KB_SECONDS:-270}" kb
@@ -36,7 +38,7 @@ case $call in
       > "$OUT/gsplat_compile.log" 2>&1 &)
     slice 400 kb,evaluate
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
-    timeout 100 python3 -m robmrag.cli bench scaling --n 2 --workers-list 1 2 4 8 16 \
+    timeout 100 python3 -m robmrag.cli bench scaling --n ${BENCH_N:-2} --workers-list 1 2 4 8 16 \
       --figure "$OUT/sim_scaling_gpu.png" --metrics "$OUT/bench_scaling_gpu.json" 2>&1 \
       | tee "$OUT/bench_scaling.log"
     ;;
