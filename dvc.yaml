@@ -10,6 +10,7 @@ stages:
       - robmrag/sim
       - robmrag/stages/assets.py
       - robmrag/report/gallery.py
+      - robmrag/plotting.py
       - robmrag/config.py
     params:
       - base
@@ -36,6 +37,7 @@ stages:
       - robmrag/assets
       - robmrag/parallel.py
       - robmrag/runlog.py
+      - robmrag/plotting.py
       - robmrag/config.py
     params:
       - base
@@ -68,6 +70,7 @@ stages:
       - robmrag/parallel.py
       - robmrag/runlog.py
       - robmrag/progress.py
+      - robmrag/plotting.py
       - robmrag/config.py
     params:
       - base
@@ -98,6 +101,7 @@ stages:
       - robmrag/stages/pretrain.py
       - robmrag/kb
       - robmrag/progress.py
+      - robmrag/plotting.py
       - robmrag/config.py
     params:
       - base
@@ -127,6 +131,7 @@ stages:
       - robmrag/refine
       - robmrag/encoders
       - robmrag/progress.py
+      - robmrag/plotting.py
       - robmrag/config.py
     params:
       - base
@@ -165,6 +170,7 @@ stages:
         - robmrag/sim
         - robmrag/parallel.py
         - robmrag/runlog.py
+        - robmrag/plotting.py
         - robmrag/config.py
       params:
         - base
@@ -211,6 +217,7 @@ stages:
         - robmrag/data/categories.yaml
         - robmrag/parallel.py
         - robmrag/runlog.py
+        - robmrag/plotting.py
         - robmrag/config.py
       params:
         - base
@@ -249,6 +256,7 @@ stages:
       - robmrag/data/categories.yaml
       - robmrag/data/paper_results.yaml
       - robmrag/nb.py
+      - robmrag/plotting.py
       - robmrag/config.py
       - reports/figures/assets_gallery.png
       - reports/figures/testset_samples.png

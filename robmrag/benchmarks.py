@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from robmrag.plotting import save_figure
+
 
 def _library(P, tmp: Path):
     """The project's asset library if the ``assets`` stage has run, else a fresh small one."""
@@ -120,12 +122,7 @@ def plot_sim_scaling(res: dict, path: str | Path) -> Path:
                  f"{h['cpus']} CPUs ({h['machine']}), render device {h.get('render_device', '?')}",
                  fontsize=7)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path)
 
 
 def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, workers: int = 2,

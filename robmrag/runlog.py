@@ -13,6 +13,9 @@ import hashlib
 import json
 from collections.abc import Callable, Hashable
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -32,6 +35,15 @@ def code_hash(*parts: str) -> str:
             h.update(str(f.relative_to(_PACKAGE)).encode())
             h.update(f.read_bytes())
     return h.hexdigest()[:16]
+
+
+def json_default(o: Any) -> Any:
+    """``json.dumps(default=...)`` for the rows of a log: numpy scalars and arrays as Python."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def fingerprint(payload: dict, code: tuple[str, ...]) -> str:

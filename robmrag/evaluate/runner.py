@@ -24,12 +24,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from robmrag.evaluate.method import MethodSpec
 from robmrag.parallel import WorkerPool
-from robmrag.runlog import code_hash
+from robmrag.runlog import code_hash, json_default
 from robmrag.sim.types import EpisodeSpec
 
 _WORLD: Any = None
@@ -61,13 +60,6 @@ def local_ok(world: Any, obs: Any, episode: EpisodeSpec, px: tuple[float, float]
     aff = affordance_map(obs, [world.part_geometry(li) for li in sorted(world.movable)])
     return bool(aff[r, c] >= threshold)
 
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 def _run_episode(task: dict) -> dict:
@@ -158,7 +150,7 @@ def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path
               f"episodes already in {path}")
         # rewrite without cut lines so the file stays clean
         path.write_text(json.dumps({"fingerprint": fp}) + "\n"
-                        + "".join(json.dumps(r, default=_json_default) + "\n"
+                        + "".join(json.dumps(r, default=json_default) + "\n"
                                   for r in done.values()))
     else:
         path.write_text(json.dumps({"fingerprint": fp}) + "\n")
@@ -172,7 +164,7 @@ def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path
                 todo, label=f"evaluate {setting}/{spec.name}", unit="episode",
                 summarize=lambda rs: f"{key} {sum(r[key] for r in rs)}/{len(rs)}",
             ):
-                f.write(json.dumps(row, default=_json_default) + "\n")
+                f.write(json.dumps(row, default=json_default) + "\n")
                 f.flush()
                 done[row["episode_id"]] = row
     return pd.DataFrame([done[e["episode_id"]] for e in episodes])

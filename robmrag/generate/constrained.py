@@ -160,6 +160,8 @@ class AnswerFormatLogitsProcessor(LogitsProcessor):
         self.candidates = [(i, s) for i, s in enumerate(strs)
                            if s and i not in self.eos and set(s) <= self.nfa.alphabet]
         self._masks: dict[frozenset[int], torch.Tensor] = {}
+        # the disallowed mask as the scores want it: on their device, at their width
+        self._blocked: dict[tuple[frozenset[int], str, int], torch.Tensor] = {}
         self.vocab = len(strs)
 
     def state_of(self, ids: Sequence[int]) -> frozenset[int]:
@@ -195,12 +197,22 @@ class AnswerFormatLogitsProcessor(LogitsProcessor):
         gen = input_ids[:, self.prompt_length:].tolist()
         out = scores.clone()
         for r, ids in enumerate(gen):
-            m = self.allowed(self.state_of(ids)).to(scores.device)
-            if m.shape[0] < out.shape[1]:  # the model's head may be wider than the tokenizer
-                m = torch.cat([m, torch.zeros(out.shape[1] - m.shape[0], dtype=torch.bool,
-                                              device=m.device)])
-            out[r, ~m[: out.shape[1]]] = float("-inf")
+            out[r, self.blocked(self.state_of(ids), scores.device, out.shape[1])] = float("-inf")
         return out
+
+    def blocked(self, states: frozenset[int], device: torch.device, width: int) -> torch.Tensor:
+        """The negation of :meth:`allowed` at ``width`` columns on ``device`` (cached, so that a
+        decoding step on a GPU copies no mask). Columns past the tokenizer's vocabulary (a model
+        head may be wider) are blocked."""
+        key = (states, str(device), int(width))
+        b = self._blocked.get(key)
+        if b is None:
+            m = self.allowed(states)[:width]
+            b = torch.ones(width, dtype=torch.bool)
+            b[: m.shape[0]] = ~m
+            b = b.to(device)
+            self._blocked[key] = b
+        return b
 
 
 __all__ = [

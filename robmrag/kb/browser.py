@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from robmrag.kb.sketch import projected_arrow
+from robmrag.plotting import save_figure
 
 LABELS = {
     "sim": "simulation (SAPIEN oracle pulls)",
@@ -112,8 +113,4 @@ def render_kb_browser(kb: Any, out_path: Path, per_source: int = 6) -> Path:
                  "(simulated in another style; only their 2D contact and arrow are stored).\n"
                  "Per source: observation + contact p_e (red) + pull direction (yellow), F_ctc, "
                  "F_suc; each zoomed to 60% of the image around p_e", fontsize=9)
-    fig.tight_layout(rect=(0.03, 0, 1, 0.96))
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=80)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, dpi=80, rect=(0.03, 0, 1, 0.96))

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from robmrag.runlog import json_default
 from robmrag.sim.world import SimWorld
 
 #: Arrow length (pixels) of a pull parallel to the image plane, as a fraction of the image side.
@@ -231,13 +232,6 @@ def rel_to(path: str | Path, base: str | Path) -> str:
         return p.as_posix()
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
-
 
 # ----------------------------------------------------------------------------- the sim trial
 def run_sim_trial(world: SimWorld, P: Any, t: KBTrial) -> dict:
@@ -304,7 +298,7 @@ def run_sim_trial(world: SimWorld, P: Any, t: KBTrial) -> dict:
         instruction=text, semantic=semantic, height=int(obs.rgb.shape[0]),
         width=int(obs.rgb.shape[1]), contact_row=r, contact_col=c,
         arrow_drow=float(d2[0]), arrow_dcol=float(d2[1]), arrow_len_px=float(alen),
-        meta_json=json.dumps(meta, sort_keys=True, default=_json_default),
+        meta_json=json.dumps(meta, sort_keys=True, default=json_default),
         asset_dir=rel_to(asset.root, t.project_dir), asset_hash=t.asset_hash,
         origin="simulation (SAPIEN, oracle pull)",
         up_x=float(act.up_cam[0]), up_y=float(act.up_cam[1]), up_z=float(act.up_cam[2]),
@@ -313,7 +307,7 @@ def run_sim_trial(world: SimWorld, P: Any, t: KBTrial) -> dict:
         cam2world=[float(x) for x in obs.cam2world.ravel()], link_name=link,
         joint_name=o.target_joint, joint_type=part.joint_type, dq=float(o.dq),
         dq_rel=float(o.dq_rel), direction_dot=float(o.direction_dot), gripper_px=gpx,
-        episode_json=json.dumps(ep.to_dict(), sort_keys=True, default=_json_default),
+        episode_json=json.dumps(ep.to_dict(), sort_keys=True, default=json_default),
         image_depth=depth_rel, fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]),
         cy=float(K[1, 2]), **files,
     )

@@ -13,6 +13,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from robmrag.plotting import save_figure
+
 
 def plot_refinement(reference_rgb: np.ndarray, ref_pose: tuple, result: Any,
                     target_rgb: np.ndarray, K: np.ndarray, out_path: Path,
@@ -50,8 +52,4 @@ def plot_refinement(reference_rgb: np.ndarray, ref_pose: tuple, result: Any,
     axes[n + 2].imshow(target_rgb)
     axes[n + 2].set_title("target observation", fontsize=8)
     fig.suptitle(title or "3D-aware pose refinement", fontsize=10)
-    fig.tight_layout()
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=90)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, dpi=90)

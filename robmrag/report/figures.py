@@ -12,6 +12,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from robmrag.plotting import save_figure
+
 _PANELS = (("top_n", "top-n (retrieval candidates)"), ("k", "K (rotated views)"))
 
 
@@ -77,7 +79,4 @@ def topn_k_figure(sweeps: pd.DataFrame, out: str | Path, paper: dict | None = No
     axes[0].set_ylabel("ASR (%), test seen split")
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)

@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from robmrag.assets.model import AssetInfo  # noqa: E402
+from robmrag.plotting import save_figure
 from robmrag.sim.types import CameraSpec, EpisodeSpec  # noqa: E402
 
 PART_COLOURS = ["#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6",
@@ -102,8 +103,4 @@ def render_assets_gallery(assets: Sequence[AssetInfo], P: Any, out_path: Path,
         ax.set_title(f"{asset.category} ({asset.instance_id})", fontsize=9)
     fig.suptitle("Assets: one instance per category; movable parts outlined "
                  "(R = revolute, P = prismatic), joints 35% open", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=90)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, dpi=90, rect=(0, 0, 1, 0.97))

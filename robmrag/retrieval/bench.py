@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from robmrag.plotting import save_figure
 from robmrag.retrieval.cascade import Query, Retriever
 from robmrag.retrieval.config import RetrievalConfig
 from robmrag.retrieval.synthetic import disc_mask, random_kb
@@ -201,12 +202,7 @@ def plot_retrieval_scaling(results: dict[str, Any], path: str | Path) -> Path:
     ax.set_ylabel("median ms per query")
     ax.set_title("Retrieval time vs KB size (CPU)", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path)
 
 
 def bench_retrieval_cli(params_file: str = "params.yaml", n_queries: int = 12,

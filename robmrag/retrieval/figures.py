@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robmrag.plotting import save_figure
 from robmrag.retrieval.trace import RetrievalResult
 
 FIGURE_PATH = Path("reports/figures/retrieval_priorities.png")
@@ -227,12 +228,7 @@ def plot_retrieval_priorities(kb: Any, examples: dict[int, tuple[Any, RetrievalR
                         color="tab:red")
         axes[r][0].axis("off")
         a.axis("off")
-    fig.tight_layout()
-    p_out = Path(path)
-    p_out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p_out)
-    plt.close(fig)
-    return p_out
+    return save_figure(fig, path)
 
 
 def _refine_label(res: RetrievalResult) -> str:

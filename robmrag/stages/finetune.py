@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robmrag.plotting import save_figure
 from robmrag.progress import Progress
 from robmrag.stages.pretrain import peak_rss_mib, training_records
 
@@ -154,11 +155,7 @@ def losses_figure(log: pd.DataFrame, pre_log: pd.DataFrame | None, batch_size: i
     for ax in axes:
         ax.set_xlabel("step")
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def run_finetune(P: Any) -> FinetuneResult:

@@ -33,6 +33,7 @@ from robmrag.assets import get_category, load_library
 from robmrag.config import Params
 from robmrag.kb.sim_source import KBTrial
 from robmrag.parallel import run_tasks
+from robmrag.runlog import json_default
 
 FIGURE_PATH = Path("reports/figures/kb_browser.png")
 METRICS_PATH = Path("reports/metrics/kb.json")
@@ -150,15 +151,6 @@ def _load_log(path: Path, fp: str) -> dict[tuple[str, int], dict]:
                     keep=lambda r: r.get("failure") != "crash")  # type: ignore[return-value]
 
 
-def _json_default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
-
 
 def plan_groups(P: Params, out: Path) -> tuple[pd.DataFrame, Path, dict, dict, dict]:
     """The trial groups of the KB (stand-in instances are generated into ``out`` here).
@@ -245,7 +237,7 @@ def run_kb(P: Params) -> KBResult:
                 label=f"kb trials (round of {len(tasks)})", unit="trial",
                 summarize=lambda rs: f"accepted {sum(r['accepted'] for r in rs)}/{len(rs)}",
             ):
-                log.write(json.dumps(row, default=_json_default) + "\n")
+                log.write(json.dumps(row, default=json_default) + "\n")
                 log.flush()
                 done[(_group(row["source"], row["category"]), row["trial"])] = row
                 n_run += 1
@@ -260,7 +252,7 @@ def run_kb(P: Params) -> KBResult:
                                     workers=P.base.workers, initializer=_init, initargs=(P,),
                                     backend=P.base.backend, ray_address=P.base.ray_address,
                                     label="kb trials (redo)", unit="trial"):
-                log.write(json.dumps(row, default=_json_default) + "\n")
+                log.write(json.dumps(row, default=json_default) + "\n")
                 log.flush()
                 done[(_group(row["source"], row["category"]), row["trial"])] = row
                 n_run += 1
@@ -326,7 +318,7 @@ def _finish(P: Params, out: Path, index: pd.DataFrame, lib_root: Path, lib_hash:
     summ = pd.DataFrame(summary)
     metrics = _metrics(P, kb, summ, done, build, feat, feat_s, leak, n_external)
     METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
-    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=_json_default)
+    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=json_default)
                             + "\n")
     if not leak.ok:
         lines = "\n  ".join(leak.offenders[:20])

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robmrag.plotting import save_figure
 from robmrag.progress import Progress
 
 METRICS_PATH = Path("reports/metrics/pretrain.json")
@@ -165,11 +166,7 @@ def loss_figure(log: pd.DataFrame, path: Path, title: str) -> Path:
     ax.set_ylabel("token cross-entropy (nats)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _write_metrics(metrics: dict[str, Any]) -> None:

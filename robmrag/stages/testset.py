@@ -25,6 +25,8 @@ from PIL import Image
 from robmrag.assets import category_names, get_category, load_library, make_instruction
 from robmrag.config import Params
 from robmrag.parallel import WorkerPool
+from robmrag.plotting import save_figure
+from robmrag.runlog import json_default
 from robmrag.sim.types import EpisodeSpec, Observation
 
 FIGURE_PATH = Path("reports/figures/testset_samples.png")
@@ -222,7 +224,7 @@ def run_testset(P: Params) -> TestsetResult:
                 rgb = row.pop("rgb", None)
                 if rgb is not None:
                     Image.fromarray(rgb).save(out / "images" / image_name(row["episode"]["episode_id"]))
-                log.write(json.dumps(row, default=_json_default) + "\n")
+                log.write(json.dumps(row, default=json_default) + "\n")
                 log.flush()
                 done[(row["category"], row["trial"])] = row
     return _finish(P, done, cats, want, out)
@@ -232,11 +234,6 @@ def image_name(episode_id: str) -> str:
     """The observation PNG's file name of an episode."""
     return episode_id.replace("/", "__") + ".png"
 
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o).__name__)
 
 
 def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> TestsetResult:
@@ -256,7 +253,7 @@ def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> Tes
     episodes = pd.DataFrame(rows)
     with (out / "episodes.jsonl").open("w") as f:
         for r in rows:
-            f.write(json.dumps(r, default=_json_default) + "\n")
+            f.write(json.dumps(r, default=json_default) + "\n")
     summ = pd.DataFrame(summary).set_index("category")
     short = summ[summ.episodes < want]
     if len(short):
@@ -307,8 +304,4 @@ def render_testset_figure(episodes: pd.DataFrame, images: Path, out_path: Path,
         ax.set_title(f"{r.category} [{r.split}]\n{r.instruction}", fontsize=7)
     fig.suptitle("Test set: one accepted episode per category (red: the oracle's contact pixel)",
                  fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.97))
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=90)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, dpi=90, rect=(0, 0, 1, 0.97))

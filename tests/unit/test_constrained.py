@@ -97,6 +97,14 @@ def test_processor_masks_all_but_pattern_continuations() -> None:
     ids = prompt + [tok.vocab.index(c) for c in full]
     out = proc(torch.tensor([ids]), torch.zeros(1, len(tok)))
     assert torch.nonzero(torch.isfinite(out[0])).flatten().tolist() == [eos]
+    # a head wider than the tokenizer: the extra columns are blocked, the rest as before; two rows
+    # in different states each get their own mask
+    rows = [prompt + [tok.vocab.index(c) for c in "Contact point is (" + d] for d in ("1.", "0.")]
+    wide = proc(torch.tensor(rows), torch.zeros(2, len(tok) + 5))
+    after = [{tok.vocab[i] for i in torch.nonzero(torch.isfinite(w)).flatten().tolist()}
+             for w in wide]
+    assert after == [{"0"}, set("0123456789")]
+    assert not torch.isfinite(wide[:, len(tok):]).any()
 
 
 def test_constrained_random_model_always_writes_the_format(tmp_path: Path) -> None:

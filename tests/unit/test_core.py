@@ -182,3 +182,35 @@ def test_log_fingerprint_covers_payload_and_code(tmp_path, monkeypatch) -> None:
     assert fp != R.fingerprint({"seed": 1}, ("m.py",))
     (tmp_path / "m.py").write_text("a = 2\n")
     assert fp != R.fingerprint({"seed": 0}, ("m.py",))
+
+
+def test_json_default_writes_numpy_values_and_refuses_others() -> None:
+    import json
+
+    import numpy as np
+
+    from robmrag.runlog import json_default
+
+    row = {"n": np.int64(3), "x": np.float32(0.5), "ok": np.bool_(True), "v": np.arange(3)}
+    assert json.loads(json.dumps(row, default=json_default)) == {"n": 3, "x": 0.5, "ok": True,
+                                                                 "v": [0, 1, 2]}
+    with pytest.raises(TypeError, match="set"):
+        json.dumps({"s": {1}}, default=json_default)
+
+
+def test_save_figure_makes_folders_writes_and_closes(tmp_path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    from robmrag.plotting import save_figure
+
+    fig, ax = plt.subplots(figsize=(2, 1))
+    ax.plot([0, 1], [1, 0])
+    fig.suptitle("t")
+    out = save_figure(fig, tmp_path / "a" / "b" / "f.png", dpi=50, rect=(0, 0, 1, 0.9))
+    assert out == tmp_path / "a" / "b" / "f.png"
+    assert Image.open(out).size == (100, 50)
+    assert not plt.fignum_exists(fig.number)
