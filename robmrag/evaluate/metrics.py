@@ -46,6 +46,8 @@ def per_category(rows: pd.DataFrame, delta: float, strict: bool = True) -> pd.Da
     """ASR per category in the RobMRAG order: ``n``, ``successes``, ``asr``, Wilson ``lo``/``hi``."""
     col = success_column(delta)
     df = rows if strict else rows[~rows.failure.isin(NOT_EXECUTED)]
+    if "episode_id" in df:  # resample in a fixed order: rows arrive in completion order
+        df = df.sort_values("episode_id", kind="mergesort")
     out = []
     for cat in category_names():
         sub = df[df.category == cat]
@@ -73,10 +75,13 @@ def pooled(rows: pd.DataFrame, delta: float, strict: bool = True, released_pooli
         strict: All rows count (default); otherwise only executed rows.
         released_pooling: Pool Printer into "seen" as the released aggregation does.
         n_boot: Bootstrap resamples (episodes resampled within each category).
-        seed: Bootstrap seed.
+        seed: Bootstrap seed. With ``episode_id`` in ``rows`` the result does not depend on the
+            order of the rows (parallel workers write them as they finish).
     """
     col = success_column(delta)
     df = rows if strict else rows[~rows.failure.isin(NOT_EXECUTED)]
+    if "episode_id" in df:  # resample in a fixed order: rows arrive in completion order
+        df = df.sort_values("episode_id", kind="mergesort")
     df = df.assign(_split=_split_of(df.category, released_pooling))
     rng = np.random.default_rng(seed)
     out: dict[str, dict[str, float]] = {}

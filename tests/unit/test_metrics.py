@@ -56,3 +56,17 @@ def test_summarize_reports_failures_and_each_delta() -> None:
     assert s["n_episodes"] == 8 and s["failures"]["crash"] == 1
     assert set(s["deltas"]) == {"0.01", "0.1"}
     assert s["deltas"]["0.1"]["pooled_strict"]["all"]["sample_weighted"] == 0.0
+
+
+def test_pooled_intervals_do_not_depend_on_the_order_of_the_rows() -> None:
+    """Workers write rows as they finish; the same rows in another order give the same CIs."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    rows = pd.DataFrame([{"episode_id": f"{c}/pg{i:04d}/t0", "category": c,
+                          "success@0.01": int(rng.random() < 0.6), "failure": None}
+                         for c in ("Safe", "Door", "Toilet") for i in range(9)])
+    a = pooled(rows, 0.01, n_boot=300)
+    for k in range(3):
+        shuffled = rows.sample(frac=1.0, random_state=k).reset_index(drop=True)
+        assert pooled(shuffled, 0.01, n_boot=300) == a
