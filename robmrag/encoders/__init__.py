@@ -25,6 +25,7 @@ from ._open_clip_compat import import_open_clip
 from .base import (
     DenseEncoder,
     ImageEncoder,
+    MissingDependencyError,
     MissingWeightsError,
     TextEncoder,
     l2_normalize,
@@ -54,6 +55,7 @@ __all__ = [
     "KINDS",
     "DenseEncoder",
     "ImageEncoder",
+    "MissingDependencyError",
     "MissingWeightsError",
     "TextEncoder",
     "accepted_kwargs",

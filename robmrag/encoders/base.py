@@ -44,6 +44,32 @@ class MissingWeightsError(RobMRAGError, FileNotFoundError):
         super().__init__(f"{what} {where}: {how}")
 
 
+class MissingDependencyError(RobMRAGError, ImportError):
+    """A package that holds or loads weights is installed but cannot be imported: one of its own
+    dependencies is missing (the message names it)."""
+
+
+def import_weights_package(module: str, what: str, how: str) -> Any:
+    """Import ``module`` (a package holding or loading an encoder's weights), or explain why not.
+
+    Raises:
+        MissingWeightsError: ``module`` itself is not installed (``how`` says what to do).
+        MissingDependencyError: ``module`` is installed but a package it imports is not.
+    """
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        missing = getattr(exc, "name", None)
+        if missing is None or missing == module or module.startswith(missing + "."):
+            raise MissingWeightsError(what, None, how) from exc
+        raise MissingDependencyError(
+            f"{what}: {module} is installed but cannot be imported because its dependency "
+            f"{missing!r} is missing ({exc}); pip install {missing.split('.')[0]}"
+        ) from exc
+
+
 def set_offline_env() -> None:
     """Make the Hugging Face libraries work offline (never overrides a value the user set).
 

@@ -426,3 +426,20 @@ def test_bad_image_input(request: pytest.FixtureRequest) -> None:
         enc.encode([np.zeros((8, 8, 3), dtype=np.float32)])
     with pytest.raises(ValueError, match="HxWx3"):
         enc.encode([np.zeros((8, 8, 5), dtype=np.uint8)])
+
+
+def test_weights_package_missing_or_missing_a_dependency_say_which(tmp_path, monkeypatch) -> None:
+    """Not installed: MissingWeightsError with what to install. Installed but one of its own
+    imports missing (wordllama without toml on the GPU machine): the dependency is named."""
+    from robmrag.encoders.base import MissingDependencyError, import_weights_package
+
+    with pytest.raises(E.MissingWeightsError, match="weights pkg not set .*pip install nope"):
+        import_weights_package("robmrag_no_such_pkg", "weights pkg", "pip install nope")
+    pkg = tmp_path / "robmrag_fake_weights"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("import robmrag_absent_dependency\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(MissingDependencyError,
+                       match="installed but .* 'robmrag_absent_dependency' is missing"):
+        import_weights_package("robmrag_fake_weights", "fake weights", "pip install fake")
+    assert import_weights_package("json", "json", "-").dumps([1]) == "[1]"
