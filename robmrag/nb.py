@@ -32,12 +32,16 @@ from robmrag.config import STAGE_SECTIONS, load_params
 KERNEL_NAME = "robmrag"
 
 
-def scrub_paths(notebook: Path, root: Path | None = None) -> None:
-    """Write paths under the project root (and the venv) relative in an executed notebook, so
-    that it reads the same on every machine (warnings quote absolute file names)."""
+def scrub_paths(notebook: Path, root: Path | None = None, venv: Path | None = None) -> None:
+    """Write paths under the project root relative, and those under a venv elsewhere (a linked
+    ``.venv``, a shared one) as ``<venv>/``, in an executed notebook, so that it reads the same on
+    every machine (warnings quote absolute file names)."""
     root = (root or Path.cwd()).resolve()
+    venv = Path(venv or sys.prefix)
     text = notebook.read_text()
     cleaned = text.replace(f"{root}/", "")
+    for prefix in {str(venv), str(venv.resolve())}:
+        cleaned = cleaned.replace(f"{prefix}/", "<venv>/")
     if cleaned != text:
         notebook.write_text(cleaned)
 

@@ -105,6 +105,15 @@ def test_scrub_paths_makes_project_paths_relative(tmp_path) -> None:
     nb.write_text(f'{{"text": "{tmp_path}/.venv/lib/site.py:21: Warning"}}')
     scrub_paths(nb, root=tmp_path)
     assert nb.read_text() == '{"text": ".venv/lib/site.py:21: Warning"}'
+    # a venv outside the project (a worktree linking another checkout's .venv)
+    project, venv = tmp_path / "wt", tmp_path / "main" / ".venv"
+    project.mkdir()
+    (tmp_path / "main").mkdir()
+    venv.mkdir()
+    (project / ".venv").symlink_to(venv)
+    nb.write_text(f'{{"text": "{venv}/lib/auto.py:21: W", "b": "{project}/data/x"}}')
+    scrub_paths(nb, root=project, venv=project / ".venv")
+    assert nb.read_text() == '{"text": "<venv>/lib/auto.py:21: W", "b": "data/x"}'
 
 
 def test_read_log_drops_rows_it_must_redo_and_rejects_a_bad_header(tmp_path) -> None:
