@@ -12,8 +12,7 @@
 # device budget), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
 # and the text encoder: WordLlama (19 MB, in .devwheels/b with its own dependencies toml, pydantic,
 # pydantic-core, annotated-types and typing-inspection, which the GPU image lacks) instead of
-# MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN (scripts/gpu_env.sh can join
-# an archive carried in pieces over several calls).
+# MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN.
 set -u
 call=${1:?usage: bash scripts/gpu_slice.sh 1|2}
 . scripts/gpu_env.sh
