@@ -46,8 +46,6 @@ def per_category(rows: pd.DataFrame, delta: float, strict: bool = True) -> pd.Da
     """ASR per category in the RobMRAG order: ``n``, ``successes``, ``asr``, Wilson ``lo``/``hi``."""
     col = success_column(delta)
     df = rows if strict else rows[~rows.failure.isin(NOT_EXECUTED)]
-    if "episode_id" in df:  # resample in a fixed order: rows arrive in completion order
-        df = df.sort_values("episode_id", kind="mergesort")
     out = []
     for cat in category_names():
         sub = df[df.category == cat]

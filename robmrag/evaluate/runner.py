@@ -28,7 +28,8 @@ import pandas as pd
 
 from robmrag.evaluate.method import MethodSpec
 from robmrag.parallel import WorkerPool
-from robmrag.runlog import code_hash, json_default
+from robmrag.runlog import fingerprint as log_fingerprint
+from robmrag.runlog import json_default
 from robmrag.sim.types import EpisodeSpec
 
 _WORLD: Any = None
@@ -114,16 +115,14 @@ def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "")
     """Hash of what an evaluation's rows depend on: the method, the settings, the episodes, the
     KB index and the source of the code that computes a row (:data:`EVALUATION_CODE`)."""
     kb_index = Path(P.base.data_dir) / "kb" / "index.parquet"
-    blob = json.dumps({
+    return log_fingerprint({
         "spec": dataclasses.asdict(spec),
         "sections": {s: dataclasses.asdict(getattr(P, s)) for s in
                      ("scene", "camera", "episodes", "rollout", "retrieval", "refine", "encoders")},
         "episodes": [e["episode_id"] for e in episodes],
         "kb": hashlib.sha256(kb_index.read_bytes()).hexdigest() if kb_index.exists() else None,
-        "code": code_hash(*EVALUATION_CODE),
         "extra": extra,
-    }, sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    }, EVALUATION_CODE)
 
 
 def _read_rows(path: Path, fp: str) -> dict[str, dict]:
