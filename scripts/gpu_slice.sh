@@ -1,12 +1,13 @@
-# The paper-profile slice on one GPU machine, in two device calls to one warm machine (what it
-# needs is larger than one call may carry). Run from the repository root there as
-# `bash scripts/gpu_slice.sh CALL` with CALL 1 or 2; each call writes its JSON and logs to $OUT, and
+# The paper-profile slice on one GPU machine, in three device calls to one warm machine (what it
+# needs is larger than one call may carry, and longer than one call may run). Run from the
+# repository root there as `bash scripts/gpu_slice.sh CALL` with CALL 1, 2 or 3; each call writes its JSON and logs to $OUT, and
 # the slice's data stays in .slice/ (ignored), which the warm machine keeps for the next call.
 #   1: carry .gl .devwheels/a .devwheels/b: `robmrag bench sim` on 16 workers, the paper profile's
 #      assets and test set, then the KB's simulated trials (the kb stage stops at its features,
 #      whose image-encoder weights come in call 2; every finished trial is in its log)
 #   2: carry .devwheels/e: the kb stage resumes its trial log and computes the features, then the
-#      zero-shot evaluation of the paper-scale test set and `robmrag bench scaling` on 1..16 workers
+#      zero-shot evaluation of the paper-scale test set (its rows are written as they come)
+#   3: the evaluation resumes whatever call 2 left, then `robmrag bench scaling` on 1..16 workers
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000: the largest KB whose trials fit beside the rest of a 30-minute
 # device budget), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
@@ -14,7 +15,7 @@
 # pydantic-core, annotated-types and typing-inspection, which the GPU image lacks) instead of
 # MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN.
 set -u
-call=${1:?usage: bash scripts/gpu_slice.sh 1|2}
+call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3}
 . scripts/gpu_env.sh
 export TORCH_EXTENSIONS_DIR="$PWD/.devsite/torch_extensions"
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" .slice
@@ -36,9 +37,12 @@ case $call in
     # workers wait for it
     (python3 -c "from robmrag.refine.render import compare_backends as c; print(c(2000, 64, 64))" \
       > "$OUT/gsplat_compile.log" 2>&1 &)
-    slice 400 kb,evaluate
+    slice "${EVAL_SECONDS:-520}" kb,evaluate
+    ;;
+  3)
+    slice 200 evaluate
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
-    timeout 100 python3 -m robmrag.cli bench scaling --n ${BENCH_N:-2} --workers-list 1 2 4 8 16 \
+    timeout 240 python3 -m robmrag.cli bench scaling --n ${SCALING_N:-4} --workers-list 1 2 4 8 16 \
       --figure "$OUT/sim_scaling_gpu.png" --metrics "$OUT/bench_scaling_gpu.json" 2>&1 \
       | tee "$OUT/bench_scaling.log"
     ;;
