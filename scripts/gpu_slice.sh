@@ -1,12 +1,14 @@
 # The paper-profile slice on one GPU machine, in three device calls to one warm machine (what it
 # needs is larger than one call may carry, and longer than one call may run). Run from the
-# repository root there as `bash scripts/gpu_slice.sh CALL` with CALL 1, 2 or 3; each call writes its JSON and logs to $OUT, and
-# the slice's data stays in .slice/ (ignored), which the warm machine keeps for the next call.
-#   1: carry .gl .devwheels/a .devwheels/b: `robmrag bench sim` on 16 workers, the paper profile's
-#      assets and test set, then the KB's simulated trials (the kb stage stops at its features,
-#      whose image-encoder weights come in call 2; every finished trial is in its log)
-#   2: carry .devwheels/e: the kb stage resumes its trial log and computes the features, then the
-#      zero-shot evaluation of the paper-scale test set (its rows are written as they come)
+# repository root there as `bash scripts/gpu_slice.sh CALL` with CALL 1, 2 or 3. Each call packs
+# its JSON and logs into one $OUT/callCALL.tar.gz (a call brings back at most 8 files); the
+# slice's data stays in .slice/ (ignored), which the warm machine keeps for the next call.
+#   1: carry .gl .devwheels/a: `robmrag bench sim` on 16 workers, the paper profile's assets and
+#      test set, then the KB's simulated trials (the kb stage stops at its features, whose
+#      encoders come in call 2; every finished trial is in its log)
+#   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
+#      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
+#      come)
 #   3: the evaluation resumes whatever call 2 left, then `robmrag bench scaling` on 1..16 workers
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000: the largest KB whose trials fit beside the rest of a 30-minute
@@ -50,4 +52,5 @@ esac
 cp .slice/call*.json "$OUT/" 2>/dev/null
 mkdir -p "$OUT/metrics"; cp reports/metrics/{testset,kb,evaluate_zero_shot}.json "$OUT/metrics/" 2>/dev/null
 du -sh .slice/* 2>/dev/null | tee "$OUT/slice_sizes.txt"
+tar czf "/tmp/call$call.tar.gz" -C "$OUT" . && rm -rf "${OUT:?}"/* && mv "/tmp/call$call.tar.gz" "$OUT/"
 true
