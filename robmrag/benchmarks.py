@@ -104,6 +104,7 @@ def plot_sim_scaling(res: dict, path: str | Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     pts = res["points"]
     w = [p["workers"] for p in pts]
@@ -112,9 +113,20 @@ def plot_sim_scaling(res: dict, path: str | Path) -> Path:
     ax.plot(w, eps, marker="o", lw=2, label="measured")
     ax.plot(w, [eps[0] / w[0] * x for x in w], ls="--", color="black", lw=1,
             label="linear from 1 worker")
-    for x, y in zip(w, eps, strict=True):
-        ax.annotate(f"{y:.2f}/s", (x, y), textcoords="offset points", xytext=(4, -10), fontsize=7)
-    ax.set_xticks(w)
+    for i, (x, y) in enumerate(zip(w, eps, strict=True)):
+        # below the measured line (the linear one runs above it), the last label leftwards so
+        # that it stays inside the axes
+        last = i == len(w) - 1
+        ax.annotate(f"{y:.2f}/s", (x, y), textcoords="offset points", fontsize=7,
+                    xytext=(-6, -11) if last else (6, -11), ha="right" if last else "left")
+    # log-log: worker counts double, and linear scaling stays a straight line
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log", base=2)
+    ax.set_xticks(w, [str(x) for x in w])
+    ax.minorticks_off()
+    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(base=2, subs=(1.0, 1.5)))
+    ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.margins(x=0.08, y=0.15)
     ax.set_xlabel("long-lived workers (one core each)")
     ax.set_ylabel("episodes per second")
     h = res["host"]
