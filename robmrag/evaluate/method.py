@@ -136,14 +136,19 @@ class RobMRAGMethod:
         return self._dense
 
     def backends(self) -> dict[str, str]:
-        """Every backend this method uses, for reports."""
-        out = {f"encoder_{k}": e.describe() for k, e in self.retriever.encoders.items()}
+        """Every backend this method uses, with the device it runs on ("auto" resolved), for
+        reports."""
+        from robmrag.refine.render import resolve_backend
+
+        out = {f"encoder_{k}": f"{e.describe()} [{getattr(e, 'device', 'cpu')}]"
+               for k, e in self.retriever.encoders.items()}
         out["generator"] = (self.generator.describe() if hasattr(self.generator, "describe")
                             else f"MLLM {self.spec.checkpoint}"
                             + (f" + LoRA {self.spec.adapter}" if self.spec.adapter else "")
                             + f", {self.generator.cfg.decoding} decoding")
         out["reconstruction"] = "RGB-D Gaussian lifting (stand-in for TRELLIS)"
-        out["renderer"] = f"gsplat ({self.P.refine.backend})"
+        be = self.P.refine.backend
+        out["renderer"] = f"gsplat ({be}: {resolve_backend(be)})"
         return out
 
     # ----------------------------------------------------------------------------- pieces
@@ -212,7 +217,9 @@ class RobMRAGMethod:
         tr = res.trace
         info.update(priority=tr.priority, reference_id=tr.reference_id,
                     reference_source=tr.reference_source, needs_refinement=res.needs_refinement,
-                    retrieval_decision=tr.decision, retrieval_ms=tr.timings_ms.get("total"))
+                    retrieval_decision=tr.decision, retrieval_ms=tr.timings_ms.get("total"),
+                    retrieval_parts_ms={k: round(v, 2) for k, v in tr.timings_ms.items()
+                                        if k != "total"})
         ref = res.reference
         info["reference_category"] = None if ref is None else ref.category
         t1 = time.perf_counter()
@@ -236,7 +243,9 @@ class RobMRAGMethod:
                                       centre=centre, backend=self.P.refine.backend)
                 info.update(refined_view=rr.chosen, imd_original=rr.imd_original,
                             imd_best=min([rr.imd_original, *rr.imds]) if rr.imds else None,
-                            refine_ms=rr.timings.get("total", 0.0) * 1000.0)
+                            refine_ms=rr.timings.get("total", 0.0) * 1000.0,
+                            refine_parts_ms={k: round(v * 1000.0, 2) for k, v in
+                                             rr.timings.items() if k != "total"})
                 ref_img, ref_px, up, fwd = rr.image, rr.contact_px, np.asarray(rr.up_cam), \
                     np.asarray(rr.fwd_cam)
             elif ref.has_3d and res.needs_refinement:

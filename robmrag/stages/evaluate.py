@@ -133,7 +133,7 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
         "n_episodes": 0}
     metrics.update(setting=setting, method=spec.name, profile=P.base.profile,
                    backends=_backends(rows), retrieval=retrieval_summary(rows),
-                   refinement=refinement_summary(rows))
+                   refinement=refinement_summary(rows), timings=timing_summary(rows))
     if setting == "zero_shot" and len(rows):
         refinement_figure(P, spec, rows)
     mpath = Path("reports/metrics") / f"evaluate_{setting}.json"
@@ -182,6 +182,24 @@ def refinement_summary(rows: pd.DataFrame) -> dict:
         "mean_imd_after": float(ran.imd_best.mean()) if len(ran) else None,
         "mean_refine_ms": float(ran.refine_ms.mean()) if len(ran) else None,
     }
+
+
+def timing_summary(rows: pd.DataFrame) -> dict:
+    """Median milliseconds per episode of each step of ``predict`` (retrieval, refinement,
+    generation) and of their parts (query encoding and each retrieval level; reconstruction,
+    rendering and IMD scoring of the refined episodes), and the median episode wall time."""
+    out: dict[str, Any] = {}
+    for col in ("retrieval_ms", "refine_ms", "generate_ms", "predict_ms"):
+        if col in rows and rows[col].notna().any():
+            out[col] = round(float(rows[col].median()), 2)
+    for col in ("retrieval_parts_ms", "refine_parts_ms"):
+        if col in rows:
+            parts = pd.DataFrame([d for d in rows[col] if isinstance(d, dict)])
+            if len(parts):
+                out[col] = {k: round(float(parts[k].median()), 2) for k in parts.columns}
+    if "wall_s" in rows and rows.wall_s.notna().any():
+        out["episode_wall_s"] = round(float(rows.wall_s.median()), 3)
+    return out
 
 
 def refinement_figure(P: Any, spec: MethodSpec, rows: pd.DataFrame,

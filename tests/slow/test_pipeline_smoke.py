@@ -100,6 +100,12 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
     rows = (repo / "data/evaluate/all/rows.jsonl").read_text().splitlines()[1:]
     assert len(rows) == testset["episodes"]
     assert all(json.loads(r).get("failure") != "crash" for r in rows), rows[:2]
+    # the reports name each backend's device ("auto" resolved) and time predict's parts
+    assert all(d.endswith("[cpu]") for k, d in ev_all["backends"].items()
+               if k.startswith("encoder_")), ev_all["backends"]
+    assert ev_all["backends"]["renderer"].endswith(": cpu)"), ev_all["backends"]
+    parts = ev_all["timings"]["retrieval_parts_ms"]
+    assert {"encode_image", "encode_dense"} <= set(parts), parts
     ev_local = json.loads((repo / "reports/metrics/evaluate_local.json").read_text())
     assert ev_local["setting"] == "local" and ev_local["n_episodes"] <= ev_all["n_episodes"]
     for nb in ("33_pretrain", "36_finetune", "40_evaluate@all", "40_evaluate@local"):

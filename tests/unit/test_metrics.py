@@ -70,3 +70,23 @@ def test_pooled_intervals_do_not_depend_on_the_order_of_the_rows() -> None:
     for k in range(3):
         shuffled = rows.sample(frac=1.0, random_state=k).reset_index(drop=True)
         assert pooled(shuffled, 0.01, n_boot=300) == a
+
+
+def test_timing_summary_takes_medians_of_steps_and_parts() -> None:
+    from robmrag.stages.evaluate import timing_summary
+
+    rows = pd.DataFrame({
+        "retrieval_ms": [10.0, 30.0, 20.0],
+        "refine_ms": [None, 100.0, 300.0],  # refinement ran in two episodes
+        "retrieval_parts_ms": [{"encode_image": 4.0, "imd": 1.0}, {"encode_image": 8.0},
+                               {"encode_image": 6.0, "imd": 3.0}],
+        "refine_parts_ms": [None, {"render": 10.0}, {"render": 30.0}],
+        "wall_s": [1.0, 2.0, 4.0],
+    })
+    t = timing_summary(rows)
+    assert t["retrieval_ms"] == 20.0 and t["refine_ms"] == 200.0
+    # a part missing from a row is not a zero
+    assert t["retrieval_parts_ms"] == {"encode_image": 6.0, "imd": 2.0}
+    assert t["refine_parts_ms"] == {"render": 20.0}
+    assert t["episode_wall_s"] == 2.0
+    assert "generate_ms" not in t
