@@ -90,6 +90,32 @@ def bench_scaling_cli(params_file: str = "params.yaml", n_per_category: int = 2,
     return res
 
 
+def bench_retrieval_to_files(params_file: str = "params.yaml",
+                             figure: str | Path = "reports/figures/retrieval_scaling.png",
+                             metrics: str | Path = "reports/metrics/bench_retrieval.json",
+                             sizes: tuple[int, ...] = (1000, 5000, 20000),
+                             n_queries: int = 12) -> dict:
+    """``robmrag bench retrieval``: per-level retrieval times at the built KB and at synthetic
+    KBs of ``sizes`` records (:func:`robmrag.retrieval.bench.bench_retrieval`), written to
+    ``metrics`` and drawn against KB size to ``figure``."""
+    import json
+    import os
+    import platform
+
+    from robmrag.config import load_params
+    from robmrag.retrieval.bench import bench_retrieval, plot_retrieval_scaling
+
+    _, P = load_params(params_file)
+    res = bench_retrieval(P, sizes=sizes, n_queries=n_queries)
+    res["host"] = {"cpus": os.cpu_count(), "machine": platform.machine(),
+                   "python": platform.python_version()}
+    m = Path(metrics)
+    m.parent.mkdir(parents=True, exist_ok=True)
+    m.write_text(json.dumps(res, indent=2, sort_keys=True, default=str) + "\n")
+    res["figure"] = str(plot_retrieval_scaling(res, figure))
+    return res
+
+
 def render_device() -> str:
     """The first line of SAPIEN's device summary (``GPU: llvmpipe ...`` under lavapipe)."""
     import sapien

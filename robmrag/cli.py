@@ -27,22 +27,23 @@ def _cmd_categories(_: argparse.Namespace) -> None:
 
 def _cmd_bench(args: argparse.Namespace) -> None:
     whats = ["sim", "retrieval", "refine"] if args.what == "all" else [args.what]
+    # output paths given on the command line; each bench has its own defaults
+    paths = {k: v for k, v in (("figure", args.figure), ("metrics", args.metrics)) if v}
     for what in whats:
         if what == "scaling":
             from robmrag.benchmarks import bench_scaling_cli
 
             result = bench_scaling_cli(params_file=args.params, n_per_category=args.n,
-                                       workers=tuple(args.workers_list),
-                                       figure=args.figure, metrics=args.metrics)
+                                       workers=tuple(args.workers_list), **paths)
         elif what == "sim":
             from robmrag.benchmarks import bench_sim_cli
 
             result = bench_sim_cli(params_file=args.params, n_per_category=args.n,
                                    workers=args.workers, fresh=args.fresh)
         elif what == "retrieval":
-            from robmrag.retrieval.bench import bench_retrieval_cli
+            from robmrag.benchmarks import bench_retrieval_to_files
 
-            result = bench_retrieval_cli(params_file=args.params)
+            result = bench_retrieval_to_files(params_file=args.params, **paths)
         else:
             from robmrag.benchmarks import bench_refine_cli
 
@@ -69,10 +70,12 @@ def main(argv: list[str] | None = None) -> None:
                     help="episodes to time as a fresh process each (the released harness)")
     be.add_argument("--workers-list", type=int, nargs="+", default=[1, 2],
                     help="worker counts of 'scaling' (episodes/s against workers)")
-    be.add_argument("--figure", default="reports/figures/sim_scaling.png",
-                    help="where 'scaling' draws its figure")
-    be.add_argument("--metrics", default="reports/metrics/bench_scaling.json",
-                    help="where 'scaling' writes its JSON")
+    be.add_argument("--figure", default=None,
+                    help="where 'scaling' / 'retrieval' draw their figure (default "
+                         "reports/figures/sim_scaling.png / retrieval_scaling.png)")
+    be.add_argument("--metrics", default=None,
+                    help="where 'scaling' / 'retrieval' write their JSON (default "
+                         "reports/metrics/bench_scaling.json / bench_retrieval.json)")
     be.set_defaults(func=_cmd_bench)
     args = ap.parse_args(argv)
     args.func(args)

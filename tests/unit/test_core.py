@@ -223,3 +223,17 @@ def test_save_figure_makes_folders_writes_and_closes(tmp_path) -> None:
     assert out == tmp_path / "a" / "b" / "f.png"
     assert Image.open(out).size == (100, 50)
     assert not plt.fignum_exists(fig.number)
+
+
+def test_bench_retrieval_writes_its_json_and_figure(tmp_path) -> None:
+    import json
+
+    from robmrag.benchmarks import bench_retrieval_to_files
+
+    res = bench_retrieval_to_files(figure=tmp_path / "r.png", metrics=tmp_path / "r.json",
+                                   sizes=(200, 400), n_queries=2)
+    saved = json.loads((tmp_path / "r.json").read_text())
+    assert saved["scaling"]["sizes"] == [200, 400]
+    assert all(v is not None and v > 0 for v in saved["scaling"]["search_excl_imd"])
+    assert set(saved["synthetic"]) == {"200", "400"} and saved["host"]["cpus"] >= 1
+    assert (tmp_path / "r.png").stat().st_size > 5_000 and res["figure"] == str(tmp_path / "r.png")
