@@ -187,7 +187,7 @@ def plot_retrieval_scaling(results: dict[str, Any], path: str | Path) -> Path:
 
     sc = results["scaling"]
     sizes = sc["sizes"]
-    fig, ax = plt.subplots(figsize=(5.0, 3.4), dpi=130)
+    fig, ax = plt.subplots(figsize=(6.0, 3.4), dpi=130)
     for k in (*LEVELS, "search_excl_imd"):
         ys = sc.get(k)
         if ys and any(y is not None for y in ys):
@@ -195,24 +195,16 @@ def plot_retrieval_scaling(results: dict[str, Any], path: str | Path) -> Path:
             ax.plot(*zip(*pts, strict=True), marker="o", lw=2 if k == "search_excl_imd" else 1,
                     label=k)
     ax.axhline(20.0, color="grey", ls="--", lw=0.8)
-    ax.text(sizes[0], 21.0, "20 ms target (excl. IMD)", fontsize=7, color="grey")
+    ax.text(float(np.sqrt(sizes[0] * sizes[-1])), 18.5, "20 ms target (excl. IMD)", fontsize=7,
+            color="grey", ha="center", va="top")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.set_xticks(sizes, [f"{s // 1000}k" if s % 1000 == 0 else str(s) for s in sizes])
+    ax.minorticks_off()
     ax.set_xlabel("KB records (synthetic)")
     ax.set_ylabel("median ms per query")
-    ax.set_title("Retrieval time vs KB size (CPU)", fontsize=9)
-    ax.legend(fontsize=7)
+    host = results.get("host")
+    where = f"{host['cpus']} CPUs, {host['machine']}" if host else "CPU"
+    ax.set_title(f"Retrieval time vs KB size ({where})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return save_figure(fig, path)
-
-
-def bench_retrieval_cli(params_file: str = "params.yaml", n_queries: int = 12,
-                        repeats: int = 2) -> dict[str, Any]:
-    """``robmrag bench retrieval``: :func:`bench_retrieval` with ``params_file``'s settings.
-
-    Returns:
-        The one JSON dict (see :func:`bench_retrieval`).
-    """
-    from robmrag.config import load_params
-
-    _, params = load_params(params_file)
-    return bench_retrieval(params, n_queries=n_queries, repeats=repeats)
