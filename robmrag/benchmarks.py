@@ -70,8 +70,6 @@ def bench_scaling_cli(params_file: str = "params.yaml", n_per_category: int = 2,
                       metrics: str | Path = "reports/metrics/bench_scaling.json") -> dict:
     """``robmrag bench scaling``: episodes per second on 1, 2, ... long-lived workers (the same
     episodes each time), written to ``metrics`` and drawn to ``figure``."""
-    import json
-
     from robmrag.config import load_params
     from robmrag.sim.bench import bench_sim_scaling
 
@@ -83,22 +81,28 @@ def bench_scaling_cli(params_file: str = "params.yaml", n_per_category: int = 2,
     res["episodes_from"] = source
     res["profile"] = P.base.profile
     res["host"]["render_device"] = render_device()
-    m = Path(metrics)
-    m.parent.mkdir(parents=True, exist_ok=True)
-    m.write_text(json.dumps(res, indent=2))
+    _write_json(res, metrics)
     res["figure"] = str(plot_sim_scaling(res, figure))
     return res
 
 
-def bench_retrieval_to_files(params_file: str = "params.yaml",
-                             figure: str | Path = "reports/figures/retrieval_scaling.png",
-                             metrics: str | Path = "reports/metrics/bench_retrieval.json",
-                             sizes: tuple[int, ...] = (1000, 5000, 20000),
-                             n_queries: int = 12) -> dict:
+def _write_json(res: dict, path: str | Path) -> None:
+    """A bench's result as indented JSON at ``path`` (parent folders made)."""
+    import json
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(res, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def bench_retrieval_cli(params_file: str = "params.yaml",
+                        figure: str | Path = "reports/figures/retrieval_scaling.png",
+                        metrics: str | Path = "reports/metrics/bench_retrieval.json",
+                        sizes: tuple[int, ...] = (1000, 5000, 20000),
+                        n_queries: int = 12) -> dict:
     """``robmrag bench retrieval``: per-level retrieval times at the built KB and at synthetic
     KBs of ``sizes`` records (:func:`robmrag.retrieval.bench.bench_retrieval`), written to
     ``metrics`` and drawn against KB size to ``figure``."""
-    import json
     import os
     import platform
 
@@ -109,9 +113,7 @@ def bench_retrieval_to_files(params_file: str = "params.yaml",
     res = bench_retrieval(P, sizes=sizes, n_queries=n_queries)
     res["host"] = {"cpus": os.cpu_count(), "machine": platform.machine(),
                    "python": platform.python_version()}
-    m = Path(metrics)
-    m.parent.mkdir(parents=True, exist_ok=True)
-    m.write_text(json.dumps(res, indent=2, sort_keys=True, default=str) + "\n")
+    _write_json(res, metrics)
     res["figure"] = str(plot_retrieval_scaling(res, figure))
     return res
 

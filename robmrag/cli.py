@@ -41,9 +41,9 @@ def _cmd_bench(args: argparse.Namespace) -> None:
             result = bench_sim_cli(params_file=args.params, n_per_category=args.n,
                                    workers=args.workers, fresh=args.fresh)
         elif what == "retrieval":
-            from robmrag.benchmarks import bench_retrieval_to_files
+            from robmrag.benchmarks import bench_retrieval_cli
 
-            result = bench_retrieval_to_files(params_file=args.params, **paths)
+            result = bench_retrieval_cli(params_file=args.params, **paths)
         else:
             from robmrag.benchmarks import bench_refine_cli
 

@@ -228,9 +228,9 @@ def test_save_figure_makes_folders_writes_and_closes(tmp_path) -> None:
 def test_bench_retrieval_writes_its_json_and_figure(tmp_path) -> None:
     import json
 
-    from robmrag.benchmarks import bench_retrieval_to_files
+    from robmrag.benchmarks import bench_retrieval_cli
 
-    res = bench_retrieval_to_files(figure=tmp_path / "r.png", metrics=tmp_path / "r.json",
+    res = bench_retrieval_cli(figure=tmp_path / "r.png", metrics=tmp_path / "r.json",
                                    sizes=(200, 400), n_queries=2)
     saved = json.loads((tmp_path / "r.json").read_text())
     assert saved["scaling"]["sizes"] == [200, 400]
