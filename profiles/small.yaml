@@ -4,12 +4,14 @@
 # Shared by every stage.
 base: {profile: small, seed: 0, workers: 2, data_dir: data, backend: process, ray_address: null}
 
-# Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder.
-assets: {source: procedural, partnet_root: null, instances_per_category: 10, train_fraction: 0.8, categories: []}
+# Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder. split: disjoint holds
+# whole structural families of a seen category out of training (robmrag/assets/library.py).
+assets: {source: procedural, partnet_root: null, instances_per_category: 12, train_fraction: 0.667, split: disjoint, categories: []}
 
-# Physics and lights of an episode (released protocol values).
+# Physics and lights of an episode (released protocol values; each part's mass, friction and drag come
+# from its asset: robmrag/data/physics.yaml).
 scene: {timestep: 0.002, gravity: -9.81, solver_position_iterations: 20, solver_velocity_iterations: 1,
-  static_friction: 4.0, dynamic_friction: 4.0, restitution: 0.01, joint_damping: 10.0, ambient: 0.5, settle_still_steps: 250,
+  static_friction: 4.0, dynamic_friction: 4.0, restitution: 0.01, friction_slip_speed: 0.002, ambient: 0.5, settle_still_steps: 250,
   settle_max_steps: 20000, settle_qvel_tol: 0.001, settle_check_every: 50}
 
 # Episode cameras: 336x336, fovy 35, on a sphere in front of the object.
@@ -23,10 +25,12 @@ camera:
   phi_range: [0.523599, 1.047198]
   dist_range: [4.5, 5.5]
   reference_diagonal: 2.0
+  distance_exponent: 0.0
 
-# How episodes are drawn and accepted by the oracle pull (released collection).
+# How episodes are drawn (their instructed part first) and accepted: by any of the oracles, on that part.
 episodes:
   scale_range: [0.7, 1.2]
+  yaw_range: [-0.35, 0.35]
   p_closed: 0.8
   p_joint_lower: 0.5
   aff_threshold: 0.6
@@ -36,10 +40,16 @@ episodes:
   accept_rel: 0.5
   accept_direction: 0.5
   max_trials: 1
+  oracles: [normal, joint]
+  min_target_pixels: 30
 
-# How an action is executed: approach, suction on contact, pull; success measures.
+# How an action is executed: approach, suction on contact, a compliant pull by a hand of bounded force with
+# a cup that lets go above its breakaway load (values and where they come from: README, robmrag/sim/config.py);
+# success is measured on the instructed part.
 rollout:
-  mode: straight
+  mode: follow
+  follow_every: 50
+  follow_max_load: 0.8
   wait_steps: 2000
   approach_steps: 2000
   contact_wait_steps: 2000
@@ -48,8 +58,17 @@ rollout:
   start_dist: 0.15
   contact_dist: 0.1
   pull_dist: 0.5
-  suction_stiffness: 45000.0
-  suction_damping: 0.0
+  suction_stiffness: 2000.0
+  suction_damping: 20.0
+  suction_rot_stiffness: 1.7
+  suction_break_force: 40.0
+  suction_break_torque: 0.6
+  suction_check_every: 10
+  hand_stiffness: 2000.0
+  hand_force_limit: 70.0
+  hand_rot_stiffness: 50.0
+  hand_torque_limit: 12.0
+  hand_mass: 1.0
   gripper_scale: 1.2
   contact_tol: 0.002
   contact_check_every: 5

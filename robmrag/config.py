@@ -64,6 +64,9 @@ class AssetsConfig:
         instances_per_category: Procedural instances generated per category.
         train_fraction: Fraction of a seen category's instances used for training (the KB and
             fine-tuning); the rest, and every instance of an unseen category, are test.
+        split: How train and test instances differ (:mod:`robmrag.assets.library`): ``disjoint``
+            holds whole structural families out of training (no test instance has a KB instance
+            of its family); ``fraction`` is the released shuffle of instances. Procedural only.
         categories: Restrict the library to these categories (empty: all 30). Only for quick
             profiles (the smoke test's); every report states the categories it covers.
     """
@@ -72,6 +75,7 @@ class AssetsConfig:
     partnet_root: str | None = None
     instances_per_category: int = 10
     train_fraction: float = 0.8
+    split: str = "disjoint"
     categories: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -90,6 +94,10 @@ class AssetsConfig:
                               got=self.instances_per_category)
         if not 0.0 < self.train_fraction < 1.0:
             raise ConfigError("assets.train_fraction", "a number in (0, 1)", got=self.train_fraction)
+        from robmrag.assets.library import SPLITS
+
+        if self.split not in SPLITS:
+            raise ConfigError("assets.split", f"one of {list(SPLITS)}", got=self.split)
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,23 @@
 """The asset library: every instance of the 30 categories with its train/test split, in one
 ``index.csv``.
 
-Seen categories split their instances ``train_fraction`` / rest by a seeded shuffle (at least one
-test instance each); unseen categories are test only (PROTOCOL.md 1.3). The same call with the same
-seed writes the same bytes.
+Unseen categories are test only (PROTOCOL.md 1.3). A seen category keeps
+``round(n * train_fraction)`` instances for training (the KB and fine-tuning) and the rest, at
+least one, for test. How they are told apart is the split (``assets.split``):
+
+- ``disjoint`` (the default): **whole structural families are held out.** Each procedural
+  generator builds several families (:mod:`robmrag.assets.generators`: handle kinds, hinge sides,
+  door / drawer / lid layouts, or bands of proportions disjoint from the other families' bands).
+  A seeded draw picks ``max(1, round(k * (1 - train_fraction)))`` of a seen category's ``k``
+  families for test (at least one stays for training); test instances are built from those
+  families only, train instances from the others, round-robin. So no test instance has a KB
+  instance of its family. For an unseen category with three or more families, one family (a
+  seeded draw) is built by no test instance: the robotic / Internet stand-ins of that category
+  come from it (:func:`standin_families`), never from a family the test set uses.
+- ``fraction``: the released practice, a seeded shuffle of instances whose families are drawn
+  independently (train and test instances may share a family).
+
+The same call with the same seed writes the same bytes.
 """
 
 from __future__ import annotations
@@ -24,7 +38,8 @@ from robmrag.assets.procedural import generate_asset
 from robmrag.errors import AssetError, ConfigError
 
 INDEX_FILE = "index.csv"
-COLUMNS = ["category", "instance_id", "split", "path", "source", "n_parts", "semantics"]
+COLUMNS = ["category", "instance_id", "split", "path", "source", "n_parts", "semantics", "family"]
+SPLITS = ("disjoint", "fraction")
 
 
 def instance_seed(seed: int, category_index: int, i: int) -> int:
@@ -45,6 +60,61 @@ def split_instances(ids: list[str], split: str, train_fraction: float, seed: int
     return {i: ("train" if k < n_train else "test") for k, i in enumerate(perm)}
 
 
+def n_test_instances(n: int, train_fraction: float) -> int:
+    """Test instances of a seen category with ``n >= 2`` instances: ``n - round(n * train_fraction)``,
+    at least one and at most ``n - 1``."""
+    return min(n - 1, max(1, n - int(round(n * train_fraction))))
+
+
+def family_plan(category: str, n: int, split: str, train_fraction: float, seed: int
+                ) -> list[tuple[str, str]]:
+    """``(family, train|test)`` of instances ``0 .. n-1`` of a procedural category.
+
+    ``disjoint``: the test instances (seeded positions) are built from the held-out test
+    families, the train instances from the others, each round-robin. ``fraction``: the split
+    of :func:`split_instances`, every family a seeded draw per instance.
+    """
+    from robmrag.assets.procedural import default_family, families
+
+    cat = get_category(category)
+    if split == "fraction":
+        ids = [f"pg{i:04d}" for i in range(n)]
+        roles = split_instances(ids, cat.split, train_fraction, seed, cat.index)
+        return [(default_family(category, instance_seed(seed, cat.index, i)), roles[iid])
+                for i, iid in enumerate(ids)]
+    if split != "disjoint":
+        raise ConfigError("assets.split", f"one of {SPLITS}", got=split)
+    fams = list(families(category))
+    rng = np.random.default_rng([int(seed), int(cat.index), 5])
+    order = [fams[k] for k in rng.permutation(len(fams))]
+    if cat.split == "unseen":
+        test_fams = order[1:] if len(order) >= 3 else order  # order[0]: the stand-ins' family
+        return [(test_fams[i % len(test_fams)], "test") for i in range(n)]
+    if len(fams) < 2:
+        raise AssetError(f"{category}: the disjoint split needs at least 2 families, its generator "
+                         f"has {fams}; use assets.split: fraction")
+    k_test = min(len(fams) - 1, max(1, int(round(len(fams) * (1 - train_fraction)))))
+    test_fams, train_fams = order[:k_test], order[k_test:]
+    n_test = n_test_instances(n, train_fraction) if n > 1 else n  # a lone instance is a test one
+    roles = ["test"] * n_test + ["train"] * (n - n_test)
+    roles = [roles[k] for k in rng.permutation(n)]
+    out, seen = [], {"test": 0, "train": 0}
+    for role in roles:
+        pool = test_fams if role == "test" else train_fams
+        out.append((pool[seen[role] % len(pool)], role))
+        seen[role] += 1
+    return out
+
+
+def standin_families(library: pd.DataFrame, category: str) -> list[str]:
+    """The families a stand-in of ``category`` may be built from: those no test instance of the
+    library uses (empty: the category gets no stand-ins, its queries go cross-category)."""
+    from robmrag.assets.procedural import families
+
+    used = set(library[(library.category == category) & (library.split == "test")].family)
+    return [f for f in families(category) if f not in used]
+
+
 def _counts(instances_per_category: int | dict[str, int]) -> dict[str, int]:
     cats = [c.name for c in all_categories()]
     if isinstance(instances_per_category, int):
@@ -63,11 +133,13 @@ def build_library(
     train_fraction: float = 0.8,
     source: str = "procedural",
     partnet_root: str | Path | None = None,
+    split: str = "disjoint",
 ) -> pd.DataFrame:
     """Build (or index) the asset library under ``out_dir`` and write ``out_dir/index.csv``.
 
     ``source="procedural"`` generates ``instances_per_category`` instances per category (an int, or
-    a dict by category; missing categories get 0) into ``out_dir/<Category>/pgNNNN``.
+    a dict by category; missing categories get 0) into ``out_dir/<Category>/pgNNNN``, families
+    and train/test roles by ``split`` (:func:`family_plan`).
     ``source="partnet-mobility"`` scans ``partnet_root`` for folders with ``meta.json`` whose
     ``model_cat`` is one of the 30 categories (``instances_per_category`` then caps the count per
     category, after sorting by id) and splits them the same way.
@@ -80,11 +152,14 @@ def build_library(
     rows = []
     if source == "procedural":
         for cat in all_categories():
-            infos = []
-            for i in range(counts[cat.name]):
+            plan = family_plan(cat.name, counts[cat.name], split, train_fraction, seed)
+            infos, roles = [], {}
+            for i, (family, role) in enumerate(plan):
                 iid = f"pg{i:04d}"
-                infos.append(generate_asset(cat.name, iid, instance_seed(seed, cat.index, i), out / cat.name / iid))
-            rows += _rows(infos, cat, train_fraction, seed, out)
+                infos.append(generate_asset(cat.name, iid, instance_seed(seed, cat.index, i),
+                                            out / cat.name / iid, family=family))
+                roles[iid] = role
+            rows += _rows(infos, cat, train_fraction, seed, out, roles)
     elif source == "partnet-mobility":
         if partnet_root is None or not Path(partnet_root).is_dir():
             raise ConfigError("partnet_root", "a folder of PartNet-Mobility assets (<id>/meta.json)", got=partnet_root)
@@ -112,8 +187,10 @@ def build_library(
     return df
 
 
-def _rows(infos: list[AssetInfo], cat, train_fraction: float, seed: int, out: Path) -> list[dict]:
-    splits = split_instances([a.instance_id for a in infos], cat.split, train_fraction, seed, cat.index)
+def _rows(infos: list[AssetInfo], cat, train_fraction: float, seed: int, out: Path,
+          roles: dict[str, str] | None = None) -> list[dict]:
+    splits = roles if roles is not None else split_instances(
+        [a.instance_id for a in infos], cat.split, train_fraction, seed, cat.index)
     return [
         {
             "category": a.category,
@@ -123,6 +200,7 @@ def _rows(infos: list[AssetInfo], cat, train_fraction: float, seed: int, out: Pa
             "source": a.source,
             "n_parts": len(a.parts),
             "semantics": ";".join(p.semantic for p in a.parts),
+            "family": a.family,
         }
         for a in infos
     ]
@@ -133,7 +211,8 @@ def load_library(directory: str | Path) -> pd.DataFrame:
     path = Path(directory) / INDEX_FILE
     if not path.is_file():
         raise AssetError(f"{path}: missing; expected the library index written by build_library")
-    df = pd.read_csv(path, dtype={"instance_id": str, "path": str, "semantics": str}, keep_default_na=False)
+    df = pd.read_csv(path, dtype={"instance_id": str, "path": str, "semantics": str, "family": str},
+                     keep_default_na=False)
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise AssetError(f"{path}: expected columns {COLUMNS}, missing {missing}")

@@ -133,10 +133,12 @@ def load_asset(folder: str | Path) -> AssetInfo:
     else:
         sem = {}
     parts = []
+    stated = {p["link"]: p for p in meta.get("parts", []) or [] if isinstance(p, dict) and "link" in p}
     for j in robot.joints:
         if not j.movable:
             continue
         lo, hi = j.clipped_limits()
+        st = stated.get(j.child, {})
         parts.append(
             MovablePart(
                 link_name=j.child,
@@ -145,6 +147,10 @@ def load_asset(folder: str | Path) -> AssetInfo:
                 semantic=sem.get(j.child, ("", "part"))[1],
                 lower=float(lo),
                 upper=float(hi),
+                friction=float(j.friction) if j.friction > 0 else None,
+                mass=_positive(st.get("mass_kg")),
+                drag=_positive(st.get("drag_ns_per_m"), allow_zero=True),
+                lever=_positive(st.get("lever")),
             )
         )
     if not parts:
@@ -169,6 +175,13 @@ def load_asset(folder: str | Path) -> AssetInfo:
         bbox_diagonal=float(diag),
         meta=rest,
     )
+
+
+def _positive(v: object, allow_zero: bool = False) -> float | None:
+    """``v`` as a float when it is a finite number > 0 (>= 0 with ``allow_zero``), else None."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+        return None
+    return float(v) if (v > 0 or (allow_zero and v == 0)) else None
 
 
 def part_position(asset: AssetInfo, link_name: str) -> str | None:

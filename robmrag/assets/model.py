@@ -32,6 +32,12 @@ class MovablePart:
         semantic: What the part is, e.g. ``drawer``, ``door``, ``lid``, ``button``.
         lower: Lower joint limit (infinite limits are clipped to +-10, as the released code does).
         upper: Upper joint limit.
+        friction: Coulomb friction of the joint at scale 1 in joint units (N or N*m), from the
+            URDF's ``<dynamics friction>``; ``None`` where the URDF gives none.
+        mass: Mass of the part at scale 1 (kg), from ``meta.json``; ``None`` where not given.
+        drag: Viscous drag on the part (N per m/s), from ``meta.json``; ``None`` where not given.
+        lever: Distance from a hinge's axis to the part's far edge at scale 1 (URDF units), from
+            ``meta.json``; ``None`` where not given.
     """
 
     link_name: str
@@ -40,6 +46,10 @@ class MovablePart:
     semantic: str
     lower: float
     upper: float
+    friction: float | None = None
+    mass: float | None = None
+    drag: float | None = None
+    lever: float | None = None
 
     @property
     def range(self) -> float:
@@ -76,6 +86,11 @@ class AssetInfo:
     def key(self) -> str:
         """``<Category>/<instance_id>``: unique over the whole library."""
         return f"{self.category}/{self.instance_id}"
+
+    @property
+    def family(self) -> str:
+        """The structural family of a procedural instance (``meta.json``); ``""`` otherwise."""
+        return str(self.meta.get("family", ""))
 
     def part(self, link_name: str) -> MovablePart:
         """The movable part whose link is ``link_name`` (``KeyError`` if it is not movable)."""

@@ -7,9 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from dataclasses import replace
+
 from robmrag.assets.categories import get_category
-from robmrag.assets.generators import GENERATORS, ObjectModel, finalize
+from robmrag.assets.generators import FAMILIES, GENERATORS, ObjectModel, finalize
 from robmrag.assets.model import AssetInfo
+from robmrag.assets.physics import PartPhysics, draw_physics, lever_arm
 from robmrag.errors import AssetError
 
 GENERATOR_NAME = "robmrag-procedural"
@@ -28,30 +31,69 @@ def _round(obj):
     return obj
 
 
-def generate_model(category: str, seed: int) -> ObjectModel:
-    """The normalised model of ``category`` for ``seed`` (no files written)."""
-    cat = get_category(category)
-    if category not in GENERATORS:
+def families(category: str) -> tuple[str, ...]:
+    """The structural families the generator of ``category`` builds (in a fixed order)."""
+    if category not in FAMILIES:
         raise AssetError(f"no procedural generator for category {category!r} (robmrag/assets/generators)")
-    model = finalize(GENERATORS[category](np.random.default_rng(seed)))
+    return FAMILIES[category]
+
+
+def default_family(category: str, seed: int) -> str:
+    """The family an instance gets when its caller names none (a seeded draw)."""
+    fams = families(category)
+    return fams[int(np.random.default_rng([int(seed), 11]).integers(len(fams)))]
+
+
+def generate_model(category: str, seed: int, family: str | None = None) -> ObjectModel:
+    """The normalised model of ``category`` for ``seed`` and ``family`` (no files written).
+
+    The joints carry the parts' friction (drawn from ``data/physics.yaml`` by a stream of its
+    own, so that the shape draws do not depend on the physics table); ``params`` hold the family
+    and, per part, its mass, drag and lever (``params["physics"]``).
+    """
+    cat = get_category(category)
+    fams = families(category)
+    family = family if family is not None else default_family(category, seed)
+    if family not in fams:
+        raise AssetError(f"generator {category!r}: unknown family {family!r}; expected one of {list(fams)}")
+    model = finalize(GENERATORS[category](np.random.default_rng(seed), family))
     bad = [p.semantic for p in model.parts if p.semantic not in cat.parts]
     if bad or not model.parts:
         raise AssetError(
             f"generator {category!r} (seed {seed}): expected movable parts among {list(cat.parts)} "
             f"(robmrag/data/categories.yaml), got {[p.semantic for p in model.parts]}"
         )
-    return model
+    return _with_physics(category, model, np.random.default_rng([int(seed), 7]))
 
 
-def generate_asset(category: str, instance_id: str, seed: int, out_dir: str | Path) -> AssetInfo:
-    """Generate one instance of ``category`` into the folder ``out_dir`` (created) and load it.
+def _with_physics(category: str, model: ObjectModel, rng: np.random.Generator) -> ObjectModel:
+    """Draw each part's physics; write the friction into its joint."""
+    robot = model.robot
+    joints = {j.name: j for j in robot.joints}
+    drawn: dict[str, tuple[PartPhysics, float]] = {}
+    for p in model.parts:
+        j = joints[p.joint]
+        lever = lever_arm(robot, j) if j.type != "prismatic" else 1.0
+        drawn[p.joint] = (draw_physics(category, p.semantic, j.type, lever, rng), lever)
+    robot.joints = [replace(j, friction=drawn[j.name][0].friction) if j.name in drawn else j
+                    for j in robot.joints]
+    params = dict(model.params)
+    params["physics"] = {name: {"mass_kg": ph.mass, "drag_ns_per_m": ph.drag, "lever": round(lev, 5)}
+                         for name, (ph, lev) in drawn.items()}
+    return ObjectModel(robot, model.semantics, model.parts, params)
 
-    Writes ``mobility.urdf``, ``meta.json`` and ``semantics.txt``; the same ``seed`` gives the
-    same bytes.
+
+def generate_asset(category: str, instance_id: str, seed: int, out_dir: str | Path,
+                   family: str | None = None) -> AssetInfo:
+    """Generate one instance of ``category`` (of ``family``; a seeded draw when ``None``) into the
+    folder ``out_dir`` (created) and load it.
+
+    Writes ``mobility.urdf``, ``meta.json`` and ``semantics.txt``; the same ``seed`` and family
+    give the same bytes.
     """
     from robmrag.assets.loader import load_asset
 
-    model = generate_model(category, int(seed))
+    model = generate_model(category, int(seed), family)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     robot = model.robot
@@ -60,20 +102,23 @@ def generate_asset(category: str, instance_id: str, seed: int, out_dir: str | Pa
     lo, hi = robot.aabb()
     joints = {j.child: j for j in robot.joints}
     parts = []
+    physics = model.params.get("physics", {})
     for p in model.parts:
         j = joints[p.link]
         parts.append({"link": p.link, "joint": p.joint, "semantic": p.semantic, "position": p.position,
-                      "joint_type": j.type, "lower": j.lower, "upper": j.upper})
+                      "joint_type": j.type, "lower": j.lower, "upper": j.upper,
+                      "friction": j.friction, **physics.get(p.joint, {})})
     meta = {
         "model_cat": category,
         "instance_id": str(instance_id),
         "seed": int(seed),
         "generator": GENERATOR_NAME,
+        "family": model.params.get("family", ""),
         "bbox_diagonal": float(np.linalg.norm(hi - lo)),
         "bbox": [lo.tolist(), hi.tolist()],
         "n_links": len(robot.links),
         "parts": parts,
-        "params": model.params,
+        "params": {k: v for k, v in model.params.items() if k != "physics"},
     }
     (out / "meta.json").write_text(json.dumps(_round(meta), indent=2, sort_keys=True) + "\n")
     lines = [f"{link} {kind} {sem}" for link, (kind, sem) in model.semantics.items()]

@@ -156,19 +156,24 @@ def standin_seed(seed: int, source: str, category_index: int, i: int) -> int:
 
 
 def generate_standin_assets(kb_dir: str | Path, source: str, category: str, n: int,
-                            seed: int) -> list[Any]:
-    """Generate (or reuse, same bytes) the ``n`` stand-in instances of a category.
+                            seed: int, families: list[str] | None = None) -> list[Any]:
+    """Generate (or reuse, same bytes) the ``n`` stand-in instances of a category, built from
+    ``families`` round-robin (``None``: any family, a seeded draw per instance; ``[]``: none).
 
-    They live in ``kb_dir/standin_assets/<source>/<Category>/ext-r0000`` etc.
+    They live in ``kb_dir/standin_assets/<source>/<Category>/ext-r0000`` etc. The kb stage passes
+    the families no test instance uses (:func:`robmrag.assets.library.standin_families`).
     """
     from robmrag.assets import generate_asset, get_category
 
+    if families is not None and not families:
+        return []
     out = []
     for i in range(n):
         iid = f"{ID_PREFIX[source]}{i:04d}"
         folder = Path(kb_dir) / "standin_assets" / source / category / iid
+        fam = families[i % len(families)] if families else None
         out.append(generate_asset(category, iid, standin_seed(seed, source, get_category(
-            category).index, i), folder))
+            category).index, i), folder, family=fam))
     return out
 
 
@@ -274,13 +279,14 @@ def run_standin_trial(world: Any, P: Any, t: KBTrial) -> dict:
                         dof_names=dof_joint_names(asset))
     world.light_style = style.lights
     try:
-        res, ok, pulls = oracle_pull(world, asset, ep, P, np.random.default_rng([*t.seed, 1]),
-                                     render_final=False)
-        o = res.outcome
-        row.update(o.row_fields(), oracle_pulls=pulls)
-        if not ok:
+        acc = oracle_pull(world, asset, ep, P, np.random.default_rng([*t.seed, 1]),
+                          render_final=False)
+        o = acc.outcome
+        row.update(o.row_fields(), oracle_pulls=acc.trials)
+        if not acc.accepted:
+            row["failure"] = acc.reason or o.failure
             return row
-        obs, act = res.observation, res.action
+        obs, act = acc.observation, acc.action
         d2, ratio, _ = pull_arrow(obs, act)
         if ratio < P.kb.standin_min_arrow_ratio:
             row.update(failure="arrow_foreshortened", arrow_ratio=ratio)
@@ -290,12 +296,12 @@ def run_standin_trial(world: Any, P: Any, t: KBTrial) -> dict:
 
             world.teleport_gripper(np.asarray(PARK_POSITION, dtype=np.float64), np.eye(3))
         fin = world.render()
-        link = o.contact_link
+        link = acc.episode.target_link
         text, semantic, where = instruction_for(obs, asset, link, t.category,
                                                 np.random.default_rng([*t.seed, 2]))
         r, c = (int(round(float(x))) for x in act.contact_px)
         if style.gripper_in_contact_frame:
-            ep2 = dataclasses.replace(ep, instruction=text, target_link=link, oracle_pixel=(r, c))
+            ep2 = dataclasses.replace(acc.episode, instruction=text)
             ctc, _ = render_contact_frame(world, asset, ep2, act)
         else:
             ctc = obs

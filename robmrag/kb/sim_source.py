@@ -4,11 +4,13 @@ One trial = one candidate record, a pure function of its seed (so the KB is the 
 the worker count):
 
 1. draw an episode as the released collection does (:func:`robmrag.sim.episodes.sample_episode`:
-   scale, joint state, camera on the sphere in front of the object);
-2. run the oracle pull (contact where the affordance is high, ``up = -normal`` plus the released
-   noise, random forward orthogonal to up; :func:`robmrag.sim.oracle.oracle_action`) with the
-   rollout settings, up to ``episodes.max_trials`` times, and keep it only if the released
-   acceptance test passes (:func:`robmrag.sim.episodes.accepted`);
+   scale, joint state, yaw, camera on the sphere in front of the object) and its instructed
+   part (:func:`robmrag.sim.episodes.choose_target`);
+2. run the released oracle pull on that part (contact where the affordance is high, ``up =
+   -normal`` plus the released noise, random forward orthogonal to up;
+   :func:`robmrag.sim.oracle.oracle_action`) with the rollout settings, up to
+   ``episodes.max_trials`` times, and keep it only if the acceptance test passes on that part
+   (:func:`robmrag.sim.episodes.accepted`);
 3. store the clean observation (RGB, depth, instance mask, intrinsics, cam2world), the
    completion frame ``F_suc`` (the frame after the pull), and the contact frame ``F_ctc``: the
    scene replayed and the hand placed at the contact pose (finger tips 4 mm off the surface at
@@ -131,31 +133,18 @@ def save_png(kb_dir: Path, rel: str, arr: np.ndarray) -> str:
 
 # ----------------------------------------------------------------------------- shared pieces
 def oracle_pull(world: SimWorld, asset: Any, episode: Any, P: Any, rng: np.random.Generator,
-                render_final: bool) -> tuple[Any, bool, int]:
-    """Run the oracle pull up to ``episodes.max_trials`` times.
+                render_final: bool) -> Any:
+    """Name the instructed part and run the released oracle pull on it, up to
+    ``episodes.max_trials`` times (:func:`robmrag.sim.episodes.accept_episode` with the
+    ``normal`` oracle only: the KB is collected the released way).
 
     Returns:
-        ``(last RolloutResult, accepted, pulls run)``.
+        The :class:`~robmrag.sim.episodes.Acceptance`.
     """
-    from robmrag.sim.episodes import accepted
-    from robmrag.sim.oracle import oracle_action
-    from robmrag.sim.rollout import rollout
+    from robmrag.sim.episodes import accept_episode
 
-    ecfg = P.episodes
     rcfg = dataclasses.replace(P.rollout, render_final=render_final)
-
-    def policy(obs: Any) -> Any:
-        parts = [world.part_geometry(li) for li in sorted(world.movable)]
-        return oracle_action(obs, parts, rng, ecfg.aff_threshold, ecfg.normal_noise_mean,
-                             ecfg.normal_noise_std)
-
-    res, n = None, 0
-    while n < ecfg.max_trials:
-        n += 1
-        res = rollout(world, asset, episode, policy, rcfg)
-        if accepted(res.outcome, ecfg):
-            return res, True, n
-    return res, False, n
+    return accept_episode(world, asset, episode, P.episodes, rcfg, rng, oracles=("normal",))
 
 
 def contact_pose(obs: Any, action: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -254,18 +243,18 @@ def run_sim_trial(world: SimWorld, P: Any, t: KBTrial) -> dict:
     rng = np.random.default_rng(list(t.seed))
     ep = sample_episode(asset, rng, P.episodes, rid, camera=P.camera,
                         dof_names=dof_joint_names(asset))
-    res, ok, pulls = oracle_pull(world, asset, ep, P, np.random.default_rng([*t.seed, 1]),
-                                 render_final=True)
-    o = res.outcome
+    acc = oracle_pull(world, asset, ep, P, np.random.default_rng([*t.seed, 1]), render_final=True)
+    o, pulls = acc.outcome, acc.trials
     row.update(o.row_fields(), oracle_pulls=pulls)
-    if not ok:
+    if not acc.accepted:
+        row["failure"] = acc.reason or o.failure
         return row
-    obs, act = res.observation, res.action
-    link = o.contact_link
+    obs, act = acc.observation, acc.action
+    link = acc.episode.target_link
     text, semantic, where = instruction_for(obs, asset, link, t.category,
                                             np.random.default_rng([*t.seed, 2]))
     r, c = (int(round(float(x))) for x in act.contact_px)
-    ep = dataclasses.replace(ep, instruction=text, target_link=link, oracle_pixel=(r, c))
+    ep = dataclasses.replace(acc.episode, instruction=text)
     ctc, gpx = render_contact_frame(world, asset, ep, act)
     d2, ratio, alen = pull_arrow(obs, act)
     part = asset.part(link)
@@ -273,7 +262,7 @@ def run_sim_trial(world: SimWorld, P: Any, t: KBTrial) -> dict:
     files = {
         "image_obs": save_png(kb, image_rel(t.source, t.category, rid, "obs"), obs.rgb),
         "image_ctc": save_png(kb, image_rel(t.source, t.category, rid, "ctc"), ctc.rgb),
-        "image_suc": save_png(kb, image_rel(t.source, t.category, rid, "suc"), res.final_rgb),
+        "image_suc": save_png(kb, image_rel(t.source, t.category, rid, "suc"), acc.final_rgb),
         "image_mask": save_png(kb, image_rel(t.source, t.category, rid, "mask"),
                                (obs.object_mask * 255).astype(np.uint8)),
     }
@@ -288,7 +277,7 @@ def run_sim_trial(world: SimWorld, P: Any, t: KBTrial) -> dict:
         "parts": [p.semantic for p in asset.parts], "oracle_pulls": pulls,
         "arrow_ratio": round(ratio, 4), "touch_point": o.extra.get("touch_point"),
         "camera": {"theta": cam.theta, "phi": cam.phi, "dist": cam.dist,
-                   "fovy_deg": cam.fovy_deg},
+                   "fovy_deg": cam.fovy_deg}, "yaw": ep.yaw, "family": asset.family,
         "object_name_choices": list(get_category(t.category).names),
     }
     rec = empty_row()

@@ -15,8 +15,7 @@ import numpy as np
 
 from robmrag.assets.model import AssetInfo
 from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig, RolloutConfig
-from robmrag.sim.oracle import oracle_action
-from robmrag.sim.types import CameraSpec, EpisodeOutcome, EpisodeSpec, PoseAction
+from robmrag.sim.types import CameraSpec, EpisodeOutcome, EpisodeSpec, Observation, PoseAction
 
 
 def _rel(path) -> str:
@@ -31,10 +30,12 @@ def _rel(path) -> str:
 
 
 def sample_camera(asset: AssetInfo, rng: np.random.Generator, cfg: CameraConfig) -> CameraSpec:
-    """A camera on the sphere around the object, distance scaled by its bbox diagonal."""
+    """A camera on the sphere around the object, at a distance drawn from ``dist_range`` and
+    scaled by ``(bbox diagonal / reference_diagonal) ** distance_exponent``."""
     theta = float(rng.uniform(*cfg.theta_range))
     phi = float(rng.uniform(*cfg.phi_range))
-    dist = float(rng.uniform(*cfg.dist_range)) * asset.bbox_diagonal / cfg.reference_diagonal
+    dist = float(rng.uniform(*cfg.dist_range)) * (
+        asset.bbox_diagonal / cfg.reference_diagonal) ** cfg.distance_exponent
     return CameraSpec(
         theta=theta,
         phi=phi,
@@ -84,7 +85,7 @@ def sample_episode(
     camera: CameraConfig | None = None,
     dof_names: Sequence[str] | None = None,
 ) -> EpisodeSpec:
-    """Draw one episode of ``asset``: scale, joint state, camera and seed.
+    """Draw one episode of ``asset``: scale, joint state, camera, yaw and seed.
 
     Args:
         asset: The object.
@@ -96,7 +97,8 @@ def sample_episode(
         dof_names: Active joint names in SAPIEN order; loaded from the URDF when omitted.
 
     Returns:
-        The episode (``target_link``/``oracle_pixel`` are filled by :func:`accept_episode`).
+        The episode (``target_link`` is chosen by :func:`choose_target`; ``oracle_pixel`` and
+        ``oracle`` are filled by :func:`accept_episode`).
     """
     if dof_names is None:
         from robmrag.sim.world import dof_joint_names
@@ -105,6 +107,9 @@ def sample_episode(
     scale = float(rng.uniform(*cfg.scale_range))
     _, qpos = sample_qpos(asset, rng, cfg, scale, dof_names)
     cam = sample_camera(asset, rng, camera or CameraConfig())
+    seed = int(rng.integers(2**31 - 1))
+    # the yaw comes from a stream of its own, so that the other draws stay what they were
+    yaw = float(np.random.default_rng([seed, 3]).uniform(*cfg.yaw_range))
     return EpisodeSpec(
         episode_id=episode_id,
         category=asset.category,
@@ -113,14 +118,32 @@ def sample_episode(
         scale=scale,
         qpos=qpos,
         camera=cam,
-        seed=int(rng.integers(2**31 - 1)),
+        seed=seed,
         instruction=instruction,
+        yaw=yaw,
     )
 
 
+def visible_parts(obs: Observation, movable: Sequence[int], min_pixels: int) -> list[int]:
+    """Link indices of the movable parts showing at least ``min_pixels`` pixels, in order."""
+    counts = np.bincount(obs.link_seg[obs.link_seg >= 0].ravel(), minlength=len(obs.link_names))
+    return [li for li in sorted(movable) if counts[li] >= min_pixels]
+
+
+def choose_target(obs: Observation, movable: Sequence[int], rng: np.random.Generator,
+                  min_pixels: int) -> str | None:
+    """The instructed part of an episode: a seeded draw among :func:`visible_parts` (``None``
+    when no part shows enough of itself)."""
+    vis = visible_parts(obs, movable, min_pixels)
+    if not vis:
+        return None
+    return obs.link_names[vis[int(rng.integers(len(vis)))]]
+
+
 def accepted(outcome: EpisodeOutcome, cfg: EpisodeSamplingConfig) -> bool:
-    """The released acceptance test (collect_data.py): attached, ``direction_dot >
-    accept_direction`` and (``dq > accept_delta`` or ``dq/range > accept_rel``)."""
+    """The released acceptance test (collect_data.py), on the instructed part: attached,
+    ``direction_dot > accept_direction`` and (``dq > accept_delta`` or ``dq/range >
+    accept_rel``)."""
     return bool(
         outcome.attached
         and outcome.failure is None
@@ -135,10 +158,16 @@ class Acceptance:
 
     Attributes:
         accepted: Whether an oracle pull passed the acceptance test.
-        episode: The episode, with ``target_link`` and ``oracle_pixel`` of the last trial.
+        episode: The episode, with its instructed part (``target_link``) and the ``oracle`` and
+            ``oracle_pixel`` of the pull that accepted it (of the last pull if none did).
         action: The last oracle action (``None`` if no pixel qualified).
-        outcome: The last trial's outcome.
-        trials: Trials run.
+        outcome: The last pull's outcome.
+        trials: Pulls run.
+        reason: Why it was rejected (``None`` if accepted): ``no_visible_part`` or the failure
+            of the last oracle's pull (``no_pixel`` when it found no pixel).
+        tries: One ``{"oracle", "failure", "dq"}`` per pull run.
+        observation: The first observation.
+        final_rgb: The frame after the last pull (``None`` unless the rollout rendered it).
     """
 
     accepted: bool
@@ -146,6 +175,10 @@ class Acceptance:
     action: PoseAction | None
     outcome: EpisodeOutcome
     trials: int
+    reason: str | None = None
+    tries: list = dataclasses.field(default_factory=list)
+    observation: Observation | None = None
+    final_rgb: np.ndarray | None = None
 
 
 def accept_episode(
@@ -155,38 +188,61 @@ def accept_episode(
     cfg: EpisodeSamplingConfig,
     rollout_cfg: RolloutConfig | None = None,
     rng: np.random.Generator | None = None,
+    oracles: Sequence[str] | None = None,
 ) -> Acceptance:
-    """Run the oracle pull (up to ``cfg.max_trials`` times) and apply the acceptance test.
+    """Name the instructed part, then try the oracles on it until one passes the acceptance test.
+
+    The part is drawn among the visible movable parts (:func:`choose_target`; the episode's own
+    ``target_link`` is kept when it names one); each oracle of ``oracles`` (default
+    ``cfg.oracles``) gets up to ``cfg.max_trials`` pulls. The episode is accepted when any pull
+    opens the instructed part.
 
     Args:
         world: A :class:`~robmrag.sim.world.SimWorld`.
         asset: The object.
         episode: The candidate episode.
         cfg: Sampling / acceptance settings.
-        rollout_cfg: How the oracle pull is executed (default: released straight pull, no final
-            render).
+        rollout_cfg: How the pulls are executed (default: released straight pull, no final render).
         rng: Oracle randomness (default: seeded from ``episode.seed``).
+        oracles: Strategy names of :data:`robmrag.sim.oracle.ORACLES`.
     """
+    from robmrag.sim.oracle import ORACLES
     from robmrag.sim.rollout import rollout
 
     rcfg = rollout_cfg or RolloutConfig(render_final=False)
     rng = rng or np.random.default_rng(episode.seed + 7919)
+    obs = world.reset(asset, episode)
+    target = episode.target_link or choose_target(obs, list(world.movable), rng,
+                                                  cfg.min_target_pixels)
+    empty = EpisodeOutcome(success={}, attached=False, contact_link="", target_joint="", dq=0.0,
+                           dq_rel=0.0, direction_dot=0.0, contact_disp=0.0,
+                           failure="no_visible_part", n_steps=0)
+    if target is None:
+        return Acceptance(False, episode, None, empty, 0, "no_visible_part", [], obs)
+    ep = dataclasses.replace(episode, target_link=target)
+    tries: list[dict] = []
+    res, action, name = None, None, ""
+    for name in oracles or cfg.oracles:
+        fn = ORACLES[name]
 
-    def policy(obs):
-        parts = [world.part_geometry(li) for li in sorted(world.movable)]
-        return oracle_action(
-            obs, parts, rng, cfg.aff_threshold, cfg.normal_noise_mean, cfg.normal_noise_std
-        )
+        def policy(o: Observation, fn=fn) -> PoseAction | None:
+            parts = [world.part_geometry(li) for li in sorted(world.movable)]
+            return fn(o, parts, rng, cfg, target)
 
-    res, trials = None, 0
-    while trials < cfg.max_trials:
-        trials += 1
-        res = rollout(world, asset, episode, policy, rcfg)
-        if accepted(res.outcome, cfg):
-            break
+        for _ in range(cfg.max_trials):
+            res = rollout(world, asset, ep, policy, rcfg, fresh=obs if not tries else None)
+            action = res.action
+            failure = "no_pixel" if action is None else res.outcome.failure
+            tries.append({"oracle": name, "failure": failure, "dq": round(res.outcome.dq, 5)})
+            if accepted(res.outcome, cfg):
+                px = (int(round(action.contact_px[0])), int(round(action.contact_px[1])))
+                ep = dataclasses.replace(ep, oracle_pixel=px, oracle=name)
+                return Acceptance(True, ep, action, res.outcome, len(tries), None, tries, obs,
+                                  res.final_rgb)
     assert res is not None
-    ep = episode
-    if res.action is not None:
-        px = (int(round(res.action.contact_px[0])), int(round(res.action.contact_px[1])))
-        ep = dataclasses.replace(episode, target_link=res.outcome.contact_link, oracle_pixel=px)
-    return Acceptance(accepted(res.outcome, cfg), ep, res.action, res.outcome, trials)
+    if action is not None:
+        px = (int(round(action.contact_px[0])), int(round(action.contact_px[1])))
+        ep = dataclasses.replace(ep, oracle_pixel=px, oracle=name)
+    reason = tries[-1]["failure"] or "rejected"
+    return Acceptance(False, ep, action, res.outcome, len(tries), reason, tries, obs,
+                      res.final_rgb)

@@ -3,16 +3,24 @@
 The sequence (PROTOCOL 3.1, with the released step counts as defaults):
 
 1. replay the episode (scene, scale, joint state, settle) and render the observation;
-2. lift the contact pixel with its depth; the link under it is the target (off the object:
-   ``off_object``; a static link: ``not_movable``; both recorded as failed rows);
+2. lift the contact pixel with its depth; the link under it is the contacted link (off the
+   object: ``off_object``; a static link: ``not_movable``; both recorded as failed rows);
 3. directions camera -> world, re-orthonormalised (``left = up x fwd``, ``fwd = left x up``);
    optionally the released privileged sign fix with the GT normal (off by default);
 4. hand at ``p - start_dist * up``; hold; guarded approach towards ``p - contact_dist * up``
-   stopping at first touch; hold; suction attaches only if the finger tips touch the target
+   stopping at first touch; hold; suction attaches only if the finger tips touch the contacted
    link (``no_contact`` otherwise, no pull);
-5. pull along ``-up`` by ``pull_dist - contact_dist`` (released 0.40 m), straight or with AIA;
-6. measure ``dq`` of the target joint, ``dq / range`` and the displacement of the contact point
-   carried rigidly in the part frame; ``direction_dot = -up_w . unit(disp)``.
+5. pull by ``pull_dist - contact_dist`` (released 0.40 m) starting along ``-up``: straight (the
+   released pull), ``follow`` (a compliant pull that re-aims along where the hand is let go and
+   turns the hand with it, :meth:`~robmrag.sim.world.SimWorld.pull`; the paper applies active
+   impedance control) or AIA (probing candidate directions, below), with the hand's
+   force-limited drive and a cup that lets go above its breakaway load;
+6. measure the **instructed part** (``EpisodeSpec.target_link``; the contacted link when the
+   episode names none): ``dq`` of its joint, ``dq / range``, and the displacement of its point
+   under the contact (the contact point itself when the contact is on it, else the part's
+   visible pixel nearest the contact pixel) carried rigidly in its frame;
+   ``direction_dot = -up_w . unit(disp)``. Contact on another movable part fails as
+   ``wrong_part`` unless the instructed part moved as asked all the same.
 
 Active impedance adaptation (not in any released code; the reconstruction of PROTOCOL 3.4): the
 pull is cut into increments of ``aia_step``; before each, the current direction and
@@ -147,9 +155,11 @@ def execute(
     link = obs.link_names[li]
     if not world.is_movable(li):
         return _failed("not_movable", cfg, contact_link=link, extra={"pixel": [r, c]})
-    part = world.part_geometry(li)
+    ti = _target_index(world, obs, li)
+    part = world.part_geometry(ti)
     R = obs.cam2world[:3, :3]
     p = cam_to_world(backproject(r, c, obs.depth[r, c], obs.intrinsics), obs.cam2world)
+    p_target = p if ti == li else _nearest_point(obs, ti, (r, c))
     up_cam = _unit(np.asarray(action.up_cam, dtype=np.float64))
     extra: dict = {"pixel": [r, c]}
     if cfg.flip_with_gt_normal and float(up_cam @ obs.normals_cam[r, c]) > 0:
@@ -161,9 +171,12 @@ def execute(
     if replaced:
         extra["forward_replaced"] = True
 
-    q0 = world.qpos()[part.dof_index]
-    p_local = np.linalg.inv(world.link_pose(li)) @ np.append(p, 1.0)
+    q_start = world.qpos()
+    q0 = q_start[part.dof_index]
+    p_local = np.linalg.inv(world.link_pose(ti)) @ np.append(p_target, 1.0)
 
+    world.set_hand_drive(cfg.hand_stiffness, cfg.hand_force_limit, cfg.hand_rot_stiffness,
+                         cfg.hand_torque_limit, cfg.hand_mass)
     world.teleport_gripper(p - cfg.start_dist * up_w, rot)
     world.hold(cfg.wait_steps)
     done, touched = world.move_gripper(
@@ -176,28 +189,43 @@ def execute(
     touch = world.touching(li, cfg.contact_tol)
     extra["touched_any"] = bool(touched)
     if touch is not None:
-        world.attach(li, touch, cfg.suction_stiffness, cfg.suction_damping)
+        world.attach(li, touch, cfg.suction_stiffness, cfg.suction_damping,
+                     cfg.suction_rot_stiffness, cfg.suction_break_force, cfg.suction_break_torque,
+                     cfg.suction_check_every)
         extra["touch_point"] = [float(x) for x in touch]
         travel = cfg.pull_dist - cfg.contact_dist
         if cfg.mode == "aia":
             extra["aia"] = _aia_pull(world, li, -up_w, travel, cfg, seed)
         else:
-            world.move_gripper(world.gripper_pose()[:3, 3] - travel * up_w, cfg.pull_steps)
+            follow = cfg.mode == "follow"
+            dirs = world.pull(-up_w, travel, cfg.pull_steps, cfg.follow_every if follow else 0,
+                              max_load=cfg.follow_max_load * cfg.suction_break_force
+                              if follow else math.inf)
+            if len(dirs) > 1:
+                extra["follow_turn_deg"] = round(math.degrees(math.acos(
+                    max(-1.0, min(1.0, float(np.dot(dirs[0], dirs[-1])))))), 2)
         world.hold(cfg.post_pull_wait_steps)
 
-    dq = abs(float(world.qpos()[part.dof_index] - q0))
+    q_end = world.qpos()
+    dq = abs(float(q_end[part.dof_index] - q0))
     dq_rel = relative_motion(dq, part.range)
-    disp = (world.link_pose(li) @ p_local)[:3] - p
+    disp = (world.link_pose(ti) @ p_local)[:3] - p_target
     dlen = float(np.linalg.norm(disp))
     ddot = float(-up_w @ disp / dlen) if dlen > 1e-9 else 0.0
     attached = touch is not None
+    if world.slip is not None:
+        extra["slip"] = world.slip
+    if ti != li:
+        cd = world.part_geometry(li).dof_index
+        extra["contact_dq"] = abs(float(q_end[cd] - q_start[cd]))
     kw = dict(
         rel_threshold=cfg.rel_threshold,
         direction_threshold=cfg.direction_threshold,
         attached=attached,
     )
+    success = success_by_delta(dq, dq_rel, ddot, cfg.deltas, **kw)
     return EpisodeOutcome(
-        success=success_by_delta(dq, dq_rel, ddot, cfg.deltas, **kw),
+        success=success,
         attached=attached,
         contact_link=link,
         target_joint=part.joint_name,
@@ -205,10 +233,33 @@ def execute(
         dq_rel=float(dq_rel),
         direction_dot=ddot,
         contact_disp=dlen,
-        failure=failure_reason(dq, dq_rel, ddot, cfg.deltas, **kw),
+        failure=failure_reason(dq, dq_rel, ddot, cfg.deltas, **kw, wrong_part=ti != li,
+                               slipped=world.slip is not None),
         n_steps=world.n_steps,
         extra=extra,
     )
+
+
+def _target_index(world, obs: Observation, contact_index: int) -> int:
+    """The link index of the episode's instructed part (the contacted link if it names none or
+    names a link that is not movable)."""
+    ep = getattr(world, "episode", None)
+    name = getattr(ep, "target_link", "") if ep is not None else ""
+    if name and name in obs.link_names:
+        i = obs.link_names.index(name)
+        if world.is_movable(i):
+            return i
+    return contact_index
+
+
+def _nearest_point(obs: Observation, link_index: int, px: tuple[int, int]) -> np.ndarray:
+    """The world point of the link's visible pixel nearest ``px`` (its joint origin if the link
+    is not visible, which then only serves to measure the joint)."""
+    rows, cols = np.nonzero(obs.link_seg == link_index)
+    if rows.size == 0:
+        return np.asarray(obs.points_world[px], dtype=np.float64)
+    k = int(np.argmin((rows - px[0]) ** 2 + (cols - px[1]) ** 2))
+    return np.asarray(obs.points_world[rows[k], cols[k]], dtype=np.float64)
 
 
 def _perp_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -274,6 +325,7 @@ def rollout(
     episode: EpisodeSpec,
     action: ActionLike,
     cfg: RolloutConfig | None = None,
+    fresh: Observation | None = None,
 ) -> RolloutResult:
     """Replay ``episode`` and execute ``action``; exceptions become ``failure="crash"`` rows.
 
@@ -284,6 +336,8 @@ def rollout(
         action: A :class:`PoseAction`, or a policy ``Observation -> PoseAction | None`` called
             on the first observation (``None`` means it gave no usable action: ``bad_action``).
         cfg: Rollout settings (default :class:`RolloutConfig`).
+        fresh: The observation ``world.reset`` just returned for this very episode (nothing
+            stepped since; only ``target_link`` may differ): the replay is skipped.
 
     Returns:
         The outcome, the observation, the final frame and the executed action.
@@ -292,7 +346,11 @@ def rollout(
     res = RolloutResult(outcome=_failed("crash", cfg))
     t0 = time.perf_counter()
     try:
-        res.observation = world.reset(asset, episode)
+        if fresh is not None:
+            world.episode = episode
+            res.observation = fresh
+        else:
+            res.observation = world.reset(asset, episode)
         t1 = time.perf_counter()
         act = action(res.observation) if callable(action) else action
         res.action = act

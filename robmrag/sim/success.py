@@ -4,14 +4,22 @@
 where ``dq`` is the target joint's absolute displacement (rad or m), ``range = upper - lower`` and
 ``direction_dot = -up_world . unit(contact point displacement)``.
 
+All of it is measured on the **instructed part** (the episode's target link).
+
 Failure reasons (one per outcome, at the loosest delta), in the order they are decided:
 
 - ``bad_action``: the action is unusable (non-finite, zero-length up, pixel outside the image);
 - ``off_object``: the contact pixel is not on the object;
 - ``not_movable``: the pixel is on a static link;
 - ``no_contact``: the gripper never touched the part, so suction did not attach;
+- ``wrong_part``: the contact was on another movable part, and the instructed part did not move
+  as asked;
+- ``slipped``: the cup let go (its breakaway force or torque was exceeded) and the part did not
+  end up moved by more than the loosest delta (it stuck, or fell back);
 - ``no_motion``: attached, but the joint moved by at most the loosest delta and half its range;
 - ``wrong_direction``: it moved, but not along the intended pull direction;
+- ``timeout`` / ``crashed``: set by the worker pool for an episode that ran past its time limit or
+  whose worker process died;
 - ``crash``: an exception inside the episode (message in ``extra``).
 """
 
@@ -25,6 +33,8 @@ FAILURE_REASONS = (
     "off_object",
     "not_movable",
     "no_contact",
+    "wrong_part",
+    "slipped",
     "no_motion",
     "wrong_direction",
     "crash",
@@ -84,17 +94,24 @@ def failure_reason(
     rel_threshold: float = 0.5,
     direction_threshold: float = 0.3,
     attached: bool = True,
+    wrong_part: bool = False,
+    slipped: bool = False,
 ) -> str | None:
     """Why the pull failed at the loosest delta (``None`` if it succeeded there).
 
-    Only the measured reasons (``no_contact``, ``no_motion``, ``wrong_direction``); the rollout
-    decides the others before any motion.
+    Only the measured reasons (``no_contact``, ``wrong_part``, ``slipped``, ``no_motion``,
+    ``wrong_direction``); the rollout decides the others before any motion. ``wrong_part``: the
+    contact was on another movable part; ``slipped``: the cup let go during the pull.
     """
     if not attached:
         return "no_contact"
     loose = min(deltas)
+    ok = success_by_delta(dq, dq_rel, direction_dot, [loose], rel_threshold, direction_threshold,
+                          attached)[delta_key(loose)]
+    if ok:
+        return None
+    if wrong_part:
+        return "wrong_part"
     if not moved(dq, dq_rel, loose, rel_threshold):
-        return "no_motion"
-    if not (math.isfinite(direction_dot) and direction_dot > direction_threshold):
-        return "wrong_direction"
-    return None
+        return "slipped" if slipped else "no_motion"
+    return "wrong_direction"

@@ -56,8 +56,13 @@ class EpisodeSpec:
         camera: The camera.
         seed: Seed of everything random in the episode (gripper noise, AIA probes).
         instruction: The natural-language task, e.g. "pull open the top drawer of the cabinet".
-        target_link: The link the oracle pulled (for analysis only; never shown to a method).
-        oracle_pixel: The contact pixel (row, col) the oracle used (analysis only).
+        target_link: The instructed part's link: the part the instruction names and success is
+            measured on (never shown to a method).
+        oracle_pixel: The contact pixel (row, col) of the oracle pull that accepted the episode
+            (analysis only).
+        yaw: Rotation of the object about the world z axis (rad); the camera's azimuth ``theta``
+            is drawn in the world, so the view of the object's front varies by both.
+        oracle: The oracle strategy that accepted the episode (analysis only).
     """
 
     episode_id: str
@@ -71,6 +76,8 @@ class EpisodeSpec:
     instruction: str = ""
     target_link: str = ""
     oracle_pixel: tuple[int, int] = (-1, -1)
+    yaw: float = 0.0
+    oracle: str = ""
 
     def to_dict(self) -> dict:
         """JSON-ready dict."""
@@ -143,14 +150,14 @@ class EpisodeOutcome:
         success: Success per delta, e.g. ``{"0.01": True, "0.03": True, "0.1": False}``.
         attached: Whether suction attached (the gripper really touched the part).
         contact_link: Link under the contact pixel ("" if none).
-        target_joint: The joint of that link ("" if the link is not movable).
-        dq: Absolute displacement of the target joint (rad or m).
+        target_joint: The joint of the instructed part ("" if no pull was executed).
+        dq: Absolute displacement of the instructed part's joint (rad or m).
         dq_rel: ``dq / joint range``.
-        direction_dot: ``-up_world . unit(contact point displacement)`` (pull direction agreement).
-        contact_disp: Length of the contact point's displacement in metres.
+        direction_dot: ``-up_world . unit(displacement of the instructed part's point under the
+            contact)`` (pull direction agreement).
+        contact_disp: Length of that displacement in metres.
         failure: Why it failed at the loosest delta, or ``None`` on success. One of
-            ``off_object``, ``not_movable``, ``no_contact``, ``no_motion``, ``wrong_direction``,
-            ``bad_action``, ``crash``.
+            :data:`robmrag.sim.success.FAILURE_REASONS`.
         n_steps: Physics steps simulated.
         extra: Anything else worth keeping (AIA trace, timings).
     """

@@ -35,6 +35,17 @@ def assets_dir(P: Params) -> Path:
     return Path(P.base.data_dir) / "assets"
 
 
+def family_table(index: pd.DataFrame) -> pd.DataFrame:
+    """Per category (RobMRAG order): its train families and its test families."""
+    rows = []
+    for c in [c for c in category_names() if c in set(index.category)]:
+        sub = index[index.category == c]
+        rows.append({"category": c,
+                     "train_families": ", ".join(sorted(set(sub[sub.split == "train"].family))),
+                     "test_families": ", ".join(sorted(set(sub[sub.split == "test"].family)))})
+    return pd.DataFrame(rows).set_index("category") if rows else pd.DataFrame()
+
+
 def count_table(index: pd.DataFrame) -> pd.DataFrame:
     """Instances per category (rows, RobMRAG order) and split (columns)."""
     counts = index.pivot_table(index="category", columns="split", values="instance_id",
@@ -60,6 +71,7 @@ def run_assets(P: Params) -> AssetsResult:
         train_fraction=P.assets.train_fraction,
         source=P.assets.source,
         partnet_root=P.assets.partnet_root,
+        split=P.assets.split,
     )
     counts = count_table(index)
     missing = [c for c in wanted if c not in counts.index or counts.loc[c, "test"] == 0]
@@ -72,6 +84,8 @@ def run_assets(P: Params) -> AssetsResult:
         "n_train": int((index.split == "train").sum()),
         "n_test": int((index.split == "test").sum()),
         "n_categories": int(index.category.nunique()),
+        "split": P.assets.split,
+        "families": family_table(index).reset_index().to_dict("records"),
     }, indent=2, sort_keys=True) + "\n")
     from robmrag.report.gallery import render_assets_gallery
 

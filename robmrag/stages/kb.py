@@ -181,11 +181,18 @@ def plan_groups(P: Params, out: Path) -> tuple[pd.DataFrame, Path, dict, dict, d
              lib_hash[f"{c}/{r.instance_id}"]) for r in rows.itertuples()]
         want[_group("sim", c)] = P.kb.sim_records_per_category
     if P.kb.standin_records_per_category > 0:
+        from robmrag.assets.library import standin_families
+
         for src, cats in (("robotic-standin", P.kb.robotic_standin_categories),
                           ("internet-standin", P.kb.internet_standin_categories)):
             for c in cats:
+                fams = standin_families(index, c) if P.assets.source == "procedural" else None
+                if fams is not None and not fams:
+                    print(f"kb: no {src} stand-ins of {c}: every family of its generator is used "
+                          "by a test instance (its queries go cross-category)")
+                    continue
                 infos = generate_standin_assets(out, src, c, P.kb.standin_instances_per_category,
-                                                P.base.seed)
+                                                P.base.seed, fams)
                 groups[_group(src, c)] = [(a.instance_id, rel_to(a.root, project),
                                            asset_content_hash(a.root)) for a in infos]
                 want[_group(src, c)] = P.kb.standin_records_per_category

@@ -1,9 +1,13 @@
-"""The ``testset`` stage: frozen, replayable test episodes, each solvable by an oracle pull.
+"""The ``testset`` stage: frozen, replayable test episodes, each solvable by some oracle pull.
 
 For each category, candidate episodes (trials) are drawn from its test instances in a fixed order
-(trial ``t`` uses instance ``t mod n`` and its own seed), each is kept only if the oracle pull
-passes the released acceptance test, and the first ``episodes_per_category`` accepted trials (by
-trial index) form the category's test episodes. Trials run in rounds on long-lived workers; since
+(trial ``t`` uses instance ``t mod n`` and its own seed). A trial first names its instructed part
+(a seeded draw among the visible movable parts), then tries the oracle strategies of
+``episodes.oracles`` on it (the released negative-normal pull, then the ground-truth optimal
+pull along the joint's motion); it is kept when one of them passes the acceptance test on that
+part (:func:`robmrag.sim.episodes.accept_episode`), so the set is not shaped by one policy. The
+first ``episodes_per_category`` accepted trials (by trial index) form the category's test
+episodes; acceptance is reported per category, per accepting oracle and per rejection reason. Trials run in rounds on long-lived workers; since
 a trial depends only on its index, the set is the same whatever the worker count. Every trial is
 appended to ``trials.jsonl`` as it finishes, so a killed run resumes where it stopped.
 """
@@ -149,9 +153,11 @@ def _run_trial(t: Trial) -> dict:
                              dataclasses.replace(P.rollout, render_final=False),
                              rng=np.random.default_rng([*t.seed, 1]))
         o = acc.outcome
-        row.update(o.row_fields(), accepted=bool(acc.accepted), oracle_pulls=acc.trials)
+        row.update(o.row_fields(), accepted=bool(acc.accepted), oracle_pulls=acc.trials,
+                   oracle=acc.episode.oracle if acc.accepted else None, rejection=acc.reason,
+                   tries=acc.tries, family=asset.family)
         if acc.accepted:
-            obs = world.reset(asset, acc.episode)
+            obs = acc.observation
             semantic = asset.part(acc.episode.target_link).semantic
             where = position_word(obs, asset, acc.episode.target_link)
             text = make_instruction(t.category, semantic, np.random.default_rng([*t.seed, 2]),
@@ -243,11 +249,15 @@ def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> Tes
         acc = [r for r in mine if r["accepted"]][:want]
         for r in acc:
             rows.append({**r["episode"], "split": get_category(c).split})
-        fails = pd.Series([r.get("failure") or "rejected" for r in mine if not r["accepted"]])
+        fails = pd.Series([_rejection(r) for r in mine if not r["accepted"]])
+        by_oracle = pd.Series([r.get("oracle") or "" for r in mine if r["accepted"]])
         summary.append({
             "category": c, "split": get_category(c).split, "episodes": len(acc),
             "trials": len(mine), "accepted_trials": sum(r["accepted"] for r in mine),
             "acceptance_rate": round(sum(r["accepted"] for r in mine) / max(len(mine), 1), 4),
+            "instances": len({r["instance_id"] for r in acc}),
+            "accepted_by": {str(k): int(v) for k, v in by_oracle.value_counts().sort_index().items()},
+            "rejected_by": {str(k): int(v) for k, v in fails.value_counts().sort_index().items()},
             "top_rejection": fails.value_counts().index[0] if len(fails) else "",
         })
     episodes = pd.DataFrame(rows)
@@ -265,10 +275,27 @@ def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> Tes
         "episodes_unseen": int((episodes.split == "unseen").sum()) if len(episodes) else 0,
         "trials": int(summ.trials.sum()),
         "acceptance_rate": round(float(summ.accepted_trials.sum() / max(summ.trials.sum(), 1)), 4),
+        "oracles": list(P.episodes.oracles),
+        "accepted_by": _total(summ.accepted_by),
+        "rejected_by": _total(summ.rejected_by),
         "per_category": summ.drop(columns=["top_rejection"]).reset_index().to_dict("records"),
     }, indent=2, sort_keys=True) + "\n")
     fig = render_testset_figure(episodes, out / "images", FIGURE_PATH)
     return TestsetResult(episodes=episodes, summary=summ, figure_path=fig)
+
+
+def _rejection(row: dict) -> str:
+    """Why a trial was rejected: the reason ``accept_episode`` gave (``crash`` for a trial that
+    crashed)."""
+    return str(row.get("rejection") or row.get("failure") or "rejected")
+
+
+def _total(counts: pd.Series) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for d in counts:
+        for k, v in d.items():
+            out[k] = out.get(k, 0) + int(v)
+    return dict(sorted(out.items()))
 
 
 def load_testset(data_dir: str | Path = "data") -> list[EpisodeSpec]:

@@ -163,12 +163,15 @@ def test_sample_and_accept_episode(world, cabinet) -> None:
     assert a == b and 0.7 <= a.scale <= 1.2 and len(a.qpos) == 2
     assert 0.7 * math.pi <= a.camera.theta <= 1.3 * math.pi
     assert math.pi / 6 <= a.camera.phi <= math.pi / 3
-    k = cabinet.bbox_diagonal / 2.0
-    assert 4.5 * k <= a.camera.dist <= 5.5 * k
+    assert 4.5 <= a.camera.dist <= 5.5  # the released fixed distance range (distance_exponent 0)
+    assert -0.35 <= a.yaw <= 0.35
     assert EpisodeSpec.from_dict(a.to_dict()) == a
     acc = accept_episode(world, cabinet, _episode(cabinet), dataclasses.replace(cfg, max_trials=3))
     assert acc.accepted and acc.episode.target_link in ("drawer", "door")
-    assert acc.episode.oracle_pixel != (-1, -1)
+    assert acc.episode.oracle_pixel != (-1, -1) and acc.episode.oracle in cfg.oracles
+    assert acc.tries[-1]["oracle"] == acc.episode.oracle and acc.reason is None
+    # the contact of the accepting pull is on the instructed part
+    assert acc.outcome.contact_link == acc.episode.target_link
 
 
 def test_urdf_load_comes_after_the_process_renderer(cabinet) -> None:

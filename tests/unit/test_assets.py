@@ -81,7 +81,7 @@ def test_many_distinct_instances(tmp_path):
         layouts, counts = set(), set()
         for seed in range(12):
             info = generate_asset(category, "x", seed, tmp_path / f"{category}{seed}")
-            layouts.add(json.dumps(info.meta["params"].get("layout", info.meta["params"].get("rows"))))
+            layouts.add(info.family)
             counts.add(len(info.parts))
         assert len(layouts) >= 3 and len(counts) >= 2, (category, layouts, counts)
     info = generate_asset("StorageFurniture", "x", 3, tmp_path / "pos")
@@ -103,7 +103,8 @@ def test_articulation_kinds(tmp_path):
 
 def test_library_split_rules(tmp_path):
     df = build_library(tmp_path / "lib", 5, seed=3)
-    assert list(df.columns) == ["category", "instance_id", "split", "path", "source", "n_parts", "semantics"]
+    assert list(df.columns) == ["category", "instance_id", "split", "path", "source", "n_parts",
+                                "semantics", "family"]
     assert len(df) == 150
     for name in category_names():
         sub = df[df.category == name]
@@ -261,3 +262,63 @@ def test_urdf_roundtrip_and_bbox():
 def test_paths_relative(tmp_path):
     df = build_library(tmp_path / "lib", {"Bottle": 2}, seed=0)
     assert all(not Path(p).is_absolute() for p in df.path)
+
+
+def test_every_generator_builds_its_families(tmp_path):
+    from robmrag.assets.generators import FAMILIES
+
+    assert sorted(FAMILIES) == sorted(category_names())
+    for category, fams in FAMILIES.items():
+        assert len(fams) >= 3, (category, fams)
+        for f in fams:
+            info = generate_asset(category, "x", 3, tmp_path / category / f, family=f)
+            assert info.family == f and info.meta["params"]["family"] == f
+    with pytest.raises(AssetError, match="unknown family 'nope'"):
+        generate_asset("Safe", "x", 0, tmp_path / "bad", family="nope")
+
+
+def test_disjoint_split_holds_whole_families_out(tmp_path):
+    from robmrag.assets.library import standin_families
+
+    df = build_library(tmp_path / "lib", 12, seed=0, train_fraction=0.667)
+    assert (df.family != "").all()
+    for name in category_names():
+        sub = df[df.category == name]
+        test_f, train_f = set(sub[sub.split == "test"].family), set(sub[sub.split == "train"].family)
+        if get_category(name).split == "seen":
+            assert (sub.split == "test").sum() == 4 and (sub.split == "train").sum() == 8
+            assert test_f and train_f and not test_f & train_f, name
+            assert set(standin_families(df, name)) == train_f
+        else:
+            assert not train_f
+            # three or more families: one is left to the stand-ins, never used by a test instance
+            free = standin_families(df, name)
+            assert len(free) == 1 and not set(free) & test_f, name
+    # the released practice: families drawn per instance, shared between train and test
+    frac = build_library(tmp_path / "frac", {"StorageFurniture": 12}, seed=0, train_fraction=0.667,
+                         split="fraction")
+    assert (frac.split == "test").sum() == 4 and frac.family.nunique() >= 3
+    with pytest.raises(Exception, match="assets.split"):
+        build_library(tmp_path / "x", {"Safe": 3}, seed=0, split="random")
+
+
+def test_parts_carry_their_physics(tmp_path):
+    from robmrag.assets.physics import physics_range
+
+    info = generate_asset("StorageFurniture", "x", 2, tmp_path / "sf", family="columns")
+    robot = parse_urdf((tmp_path / "sf" / "mobility.urdf").read_text())
+    joints = {j.name: j for j in robot.joints}
+    for p in info.parts:
+        r = physics_range("StorageFurniture", p.semantic)
+        assert r.mass_kg[0] <= p.mass <= r.mass_kg[1]
+        assert p.friction == pytest.approx(joints[p.joint_name].friction)
+        handle_force = p.friction / (p.lever if p.joint_type == "revolute" else 1.0)
+        assert r.friction_n[0] - 1e-3 <= handle_force <= r.friction_n[1] + 1e-3
+        if p.joint_type == "revolute":
+            assert 0.1 < p.lever < 2.0
+    # a hinge's torque grows with the scale of the episode (its lever does), its mass with s^3
+    from robmrag.assets.physics import PartPhysics
+
+    ph = PartPhysics(2.0, 3.0, 1.0).at_scale("revolute", 1.2)
+    assert ph.mass == pytest.approx(2.0 * 1.2**3) and ph.friction == pytest.approx(3.6)
+    assert PartPhysics(2.0, 3.0, 1.0).at_scale("prismatic", 1.2).friction == 3.0

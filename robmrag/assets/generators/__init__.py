@@ -6,6 +6,7 @@ instance as a PartNet-Mobility-style folder.
 
 from robmrag.assets.generators import devices, furniture, small  # noqa: F401  (registration)
 from robmrag.assets.generators.base import (
+    FAMILIES,
     GENERATORS,
     ObjectModel,
     PartSpec,
@@ -13,4 +14,4 @@ from robmrag.assets.generators.base import (
     register_generator,
 )
 
-__all__ = ["GENERATORS", "ObjectModel", "PartSpec", "finalize", "register_generator"]
+__all__ = ["FAMILIES", "GENERATORS", "ObjectModel", "PartSpec", "finalize", "register_generator"]

@@ -1,7 +1,11 @@
 """The generator registry and the building blocks every category generator shares.
 
-A generator is ``generate(rng) -> ObjectModel``: it draws shape parameters from ``rng`` and builds
-an articulated object of primitives. Conventions (the simulator relies on them):
+A generator is ``generate(rng, family) -> ObjectModel``: ``family`` names one of the structural
+variants it was registered with (handle kind, hinge side, number and placement of doors, drawers
+and lids, or a band of proportions disjoint from the other families' bands); it draws the
+remaining shape parameters from ``rng`` and builds an articulated object of primitives. The asset
+library chooses the family of every instance, so that a split can hold whole families out of
+training (:mod:`robmrag.assets.library`). Conventions (the simulator relies on them):
 
 - +z up; the object's front faces -x (the camera looks from the -x half-space, from above);
 - designed directly at the normalised size (closed-state bbox diagonal about 1.0-2.0 URDF units),
@@ -58,17 +62,23 @@ class ObjectModel:
     params: dict = field(default_factory=dict)
 
 
-GeneratorFn = Callable[[np.random.Generator], ObjectModel]
+GeneratorFn = Callable[[np.random.Generator, str], ObjectModel]
 GENERATORS: dict[str, GeneratorFn] = {}
+#: The structural families of each category's generator, in a fixed order.
+FAMILIES: dict[str, tuple[str, ...]] = {}
 
 
-def register_generator(category: str) -> Callable[[GeneratorFn], GeneratorFn]:
-    """Register ``fn`` as the generator of ``category`` (a name in ``categories.yaml``)."""
+def register_generator(category: str, families: tuple[str, ...]) -> Callable[[GeneratorFn], GeneratorFn]:
+    """Register ``fn`` as the generator of ``category`` (a name in ``categories.yaml``), able to
+    build each of ``families`` (at least one; names unique within the category)."""
+    if not families or len(set(families)) != len(families):
+        raise ValueError(f"{category}: expected distinct family names, got {families}")
 
     def deco(fn: GeneratorFn) -> GeneratorFn:
         if category in GENERATORS:
             raise ValueError(f"generator for {category!r} registered twice")
         GENERATORS[category] = fn
+        FAMILIES[category] = tuple(families)
         return fn
 
     return deco

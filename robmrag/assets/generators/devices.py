@@ -70,10 +70,16 @@ def _buttons_on_top(
             )
 
 
-@register_generator("Laptop")
-def laptop(rng: np.random.Generator) -> ObjectModel:
-    W, D = u(rng, 1.0, 1.35), u(rng, 0.65, 0.9)
-    tb, tl = u(rng, 0.025, 0.045), u(rng, 0.012, 0.025)
+@register_generator("Laptop", ("ultrabook", "classic", "compact"))
+def laptop(rng: np.random.Generator, family: str) -> ObjectModel:
+    """Proportion families: a thin ultrabook, a classic thick-based laptop, a compact one with a
+    nearly square footprint (their bands of base thickness and aspect do not overlap)."""
+    W, D = {"ultrabook": (u(rng, 1.2, 1.35), u(rng, 0.75, 0.85)),
+            "classic": (u(rng, 1.1, 1.3), u(rng, 0.75, 0.9)),
+            "compact": (u(rng, 0.85, 1.0), u(rng, 0.65, 0.75))}[family]
+    tb, tl = {"ultrabook": (u(rng, 0.018, 0.026), u(rng, 0.01, 0.014)),
+              "classic": (u(rng, 0.038, 0.05), u(rng, 0.02, 0.028)),
+              "compact": (u(rng, 0.028, 0.036), u(rng, 0.015, 0.02))}[family]
     rgba = color(rng, choice(rng, ["metal", "dark", "plastic"]))
     lid_rgba = rgba if rng.random() < 0.8 else color(rng, "bright")
     a = Assembly("Laptop")
@@ -84,13 +90,16 @@ def laptop(rng: np.random.Generator) -> ObjectModel:
     lid = [box((D, W, tl), (-D / 2, 0, tl / 2), name="lid", rgba=lid_rgba)]
     lid.append(box((D * 0.85, W * 0.9, 0.003), (-D / 2, 0, -0.0015), name="screen", rgba=(0.05, 0.05, 0.08, 1.0), collision=False))
     a.part(body, lid, semantic="lid", joint_type="revolute", xyz=(D / 2, 0, tb + GAP + 0.003), axis=(0.0, 1.0, 0.0), upper=u(rng, 1.8, 2.3))
-    return a.build({"width": W, "depth": D, "base_thickness": tb, "lid_thickness": tl})
+    return a.build({"family": family, "width": W, "depth": D, "base_thickness": tb, "lid_thickness": tl})
 
 
-@register_generator("Display")
-def display(rng: np.random.Generator) -> ObjectModel:
-    W, Hs = u(rng, 1.0, 1.45), u(rng, 0.6, 0.85)
-    ts = u(rng, 0.03, 0.06)
+@register_generator("Display", ("widescreen", "boxy", "ultrawide"))
+def display(rng: np.random.Generator, family: str) -> ObjectModel:
+    """Proportion families: a 16:9 widescreen, a boxy 4:3 screen with a thick case, an ultrawide
+    (their bands of aspect ratio and thickness do not overlap)."""
+    Hs = u(rng, 0.6, 0.8) if family != "ultrawide" else u(rng, 0.55, 0.62)
+    W = Hs * {"widescreen": u(rng, 1.65, 1.85), "boxy": u(rng, 1.25, 1.4), "ultrawide": u(rng, 2.3, 2.5)}[family]
+    ts = u(rng, 0.07, 0.1) if family == "boxy" else u(rng, 0.025, 0.05)
     neck_h = u(rng, 0.15, 0.3)
     rgba = color(rng, choice(rng, ["dark", "dark", "metal", "plastic"]))
     a = Assembly("Display")
@@ -113,12 +122,16 @@ def display(rng: np.random.Generator) -> ObjectModel:
     ]
     a.part(body, sshapes, semantic="screen", joint_type="revolute", xyz=(nx, 0, zc), rpy=(0.0, lean, 0.0), axis=(0.0, -1.0, 0.0),
            upper=round(lean + u(rng, 0.05, 0.15), 4))
-    return a.build({"width": W, "height": Hs, "thickness": ts, "neck_height": neck_h, "round_base": round_base})
+    return a.build({"family": family, "width": W, "height": Hs, "thickness": ts, "neck_height": neck_h, "round_base": round_base})
 
 
-@register_generator("Printer")
-def printer(rng: np.random.Generator) -> ObjectModel:
-    W, D, H = u(rng, 0.8, 1.1), u(rng, 0.6, 0.85), u(rng, 0.35, 0.6)
+@register_generator("Printer", ("tray_bar", "tray_flush", "tall_scanner"))
+def printer(rng: np.random.Generator, family: str) -> ObjectModel:
+    """``tray_bar``: a low printer whose paper tray has a bar pull and whose lid has a tab;
+    ``tray_flush``: a flush tray and a tab-less lid; ``tall_scanner``: a tall all-in-one with a
+    thick scanner lid."""
+    W, D = u(rng, 0.8, 1.1), u(rng, 0.6, 0.85)
+    H = u(rng, 0.5, 0.62) if family == "tall_scanner" else u(rng, 0.32, 0.45)
     rgba = color(rng, choice(rng, ["plastic", "dark", "appliance"]))
     a = Assembly("Printer")
     tray_h = u(rng, 0.04, 0.07)
@@ -130,24 +143,30 @@ def printer(rng: np.random.Generator) -> ObjectModel:
         box((0.01, W * 0.25, 0.06), (-D / 2 - 0.005, -W * 0.3, H * 0.75), name="control_panel", rgba=contrast(rgba, 0.3)),
     ]
     body = a.body(shapes)
-    ltab = choice(rng, ["tab", "none"])
-    lid_on_top(a, body, x0=-D / 2, x1=D / 2, W=W - 0.02, z=H, t=u(rng, 0.025, 0.04), rgba=contrast(rgba, 0.1), upper=u(rng, 1.2, 1.6), handle=ltab)
+    ltab = "none" if family == "tray_flush" else "tab"
+    lt = u(rng, 0.05, 0.07) if family == "tall_scanner" else u(rng, 0.025, 0.04)
+    lid_on_top(a, body, x0=-D / 2, x1=D / 2, W=W - 0.02, z=H, t=lt, rgba=contrast(rgba, 0.1), upper=u(rng, 1.2, 1.6), handle=ltab)
     td = D * 0.62
     tshapes = [
         box((td, W * 0.8, tray_h * 0.5), (td / 2, 0, -tray_h * 0.2), name="tray", rgba=contrast(rgba, 0.2)),
         box((0.03, W * 0.85, tray_h), (-0.015, 0, 0), name="tray_front", rgba=contrast(rgba, 0.2)),
     ]
-    tshapes += front_handle(choice(rng, ["none", "bar"]), (-0.03, 0, 0), along="y", length=W * 0.3, rgba=contrast(rgba, 0.4), size=0.02)
+    tshapes += front_handle("none" if family == "tray_flush" else "bar", (-0.03, 0, 0), along="y", length=W * 0.3, rgba=contrast(rgba, 0.4), size=0.02)
     a.part(body, tshapes, semantic="tray", joint_type="prismatic", xyz=(-D / 2 - GAP, 0, z_tray + GAP + tray_h / 2), axis=(-1.0, 0.0, 0.0), upper=round(td * u(rng, 0.6, 0.85), 4))
-    return a.build({"width": W, "depth": D, "height": H, "tray_height": tray_h})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "tray_height": tray_h, "lid_thickness": lt})
 
 
-@register_generator("Remote")
-def remote(rng: np.random.Generator) -> ObjectModel:
-    L, W, T = u(rng, 1.1, 1.5), u(rng, 0.3, 0.45), u(rng, 0.08, 0.14)
+@register_generator("Remote", ("long_y", "long_x", "compact"))
+def remote(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A long TV remote lying across the view (``long_y``) or pointing at the camera (``long_x``),
+    or a short, wide remote with few buttons (``compact``, lying across)."""
+    if family == "compact":
+        L, W, T = u(rng, 0.75, 0.95), u(rng, 0.45, 0.55), u(rng, 0.1, 0.16)
+    else:
+        L, W, T = u(rng, 1.1, 1.5), u(rng, 0.3, 0.42), u(rng, 0.08, 0.14)
     rgba = color(rng, choice(rng, ["dark", "plastic", "dark"]))
     brgba = color(rng, choice(rng, ["bright", "plastic", "metal"]))
-    along_x = bool(rng.random() < 0.5)
+    along_x = family == "long_x"
     a = Assembly("Remote")
     if along_x:
         body = a.body([box((L, W, T), (0, 0, T / 2), name="body", rgba=rgba)])
@@ -156,15 +175,16 @@ def remote(rng: np.random.Generator) -> ObjectModel:
     else:
         body = a.body([box((W, L, T), (0, 0, T / 2), name="body", rgba=rgba)])
         x0, x1, y0, y1 = -W / 2, W / 2, -L * 0.2, L / 2 - 0.05
-        n_rows, n_cols = int(rng.integers(1, 3)), int(rng.integers(1, 4))
+        n_rows, n_cols = (1, int(rng.integers(1, 3))) if family == "compact" else (int(rng.integers(1, 3)), int(rng.integers(2, 4)))
     size = u(rng, 0.08, 0.12)
     _buttons_on_top(a, body, rng, x0=x0, x1=x1, y0=y0, y1=y1, z=T, n_rows=n_rows, n_cols=n_cols, rgba=brgba, size=size, round_buttons=bool(rng.random() < 0.5))
-    return a.build({"length": L, "width": W, "thickness": T, "along_x": along_x, "buttons": [n_rows, n_cols]})
+    return a.build({"family": family, "length": L, "width": W, "thickness": T, "buttons": [n_rows, n_cols]})
 
 
-@register_generator("Phone")
-def phone(rng: np.random.Generator) -> ObjectModel:
-    kind = choice(rng, ["flip", "flip", "bar"])
+@register_generator("Phone", ("flip", "flip_button", "bar"))
+def phone(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A flip phone (with or without a button on its lid) or a bar phone with a keypad."""
+    kind = "bar" if family == "bar" else "flip"
     L, W = u(rng, 1.0, 1.4), u(rng, 0.45, 0.65)
     rgba = color(rng, choice(rng, ["dark", "metal", "bright", "plastic"]))
     a = Assembly("Phone")
@@ -180,11 +200,11 @@ def phone(rng: np.random.Generator) -> ObjectModel:
             box((Lb * 0.3, W * 0.5, 0.004), (-Lb * 0.5, 0, tl + 0.002), name="outer_screen", rgba=(0.05, 0.05, 0.08, 1.0), collision=False),
         ]
         lid_link = a.part(body, lid, semantic="lid", joint_type="revolute", xyz=(0.0, 0, tb + GAP), axis=(0.0, 1.0, 0.0), upper=u(rng, 2.4, 2.9))
-        if rng.random() < 0.5:  # a button on the lid (moves with it)
+        if family == "flip_button":  # a button on the lid (moves with it)
             hb = 0.03
             a.part(lid_link, [box((0.1, 0.14, hb), (0, 0, 0), name="button", rgba=contrast(rgba, 0.4))], semantic="button",
                    joint_type="prismatic", xyz=(-Lb * 0.82, 0, tl + GAP + hb / 2 - hb * 0.7), axis=(0.0, 0.0, 1.0), upper=u(rng, 0.015, 0.025))
-        params = {"kind": kind, "length": Lb * 2, "width": W, "base_thickness": tb, "lid_thickness": tl}
+        params = {"family": family, "length": Lb * 2, "width": W, "base_thickness": tb, "lid_thickness": tl}
     else:
         T = u(rng, 0.07, 0.12)
         body = a.body([
@@ -194,12 +214,13 @@ def phone(rng: np.random.Generator) -> ObjectModel:
         n_rows, n_cols = int(rng.integers(1, 4)), int(rng.integers(2, 4))
         _buttons_on_top(a, body, rng, x0=-L / 2 + 0.03, x1=-0.02, y0=-W / 2, y1=W / 2, z=T, n_rows=n_rows, n_cols=n_cols,
                         rgba=contrast(rgba, 0.35), size=min(0.12, W / (n_cols + 1.5)))
-        params = {"kind": kind, "length": L, "width": W, "thickness": T, "buttons": [n_rows, n_cols]}
+        params = {"family": family, "length": L, "width": W, "thickness": T, "buttons": [n_rows, n_cols]}
     return a.build(params)
 
 
-@register_generator("Mouse")
-def mouse(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Mouse", ("wheel", "no_wheel", "three_button"))
+def mouse(rng: np.random.Generator, family: str) -> ObjectModel:
+    """Two buttons and a scroll wheel, two buttons and no wheel, or three buttons."""
     L, W, T = u(rng, 1.0, 1.3), u(rng, 0.55, 0.75), u(rng, 0.25, 0.38)
     rgba = color(rng, choice(rng, ["dark", "plastic", "metal", "bright"]))
     brgba = rgba if rng.random() < 0.6 else contrast(rgba, 0.25)
@@ -211,7 +232,7 @@ def mouse(rng: np.random.Generator) -> ObjectModel:
         box((L - Lb - u(rng, 0.05, 0.2), W * u(rng, 0.6, 0.85), u(rng, 0.03, 0.07)), (Lb / 2, 0, T + 0.015), name="shell", rgba=rgba),
     ]
     body = a.body(shapes)
-    ww = u(rng, 0.06, 0.09)
+    ww = u(rng, 0.06, 0.09) if family != "three_button" else u(rng, 0.12, 0.16)
     bw = (W - ww - 4 * GAP) / 2
     hb = u(rng, 0.05, 0.08)
     z_b = T * 0.8 + GAP + hb / 2
@@ -220,15 +241,20 @@ def mouse(rng: np.random.Generator) -> ObjectModel:
                joint_type="prismatic", xyz=(-L / 2 + Lb / 2, sy * (ww / 2 + GAP + bw / 2), z_b), axis=(0.0, 0.0, 1.0),
                upper=u(rng, 0.015, 0.03), position=side)
     wr = u(rng, 0.09, 0.13)
-    if rng.random() < 0.8:
+    if family == "three_button":
+        a.part(body, [box((Lb * 0.7, ww - 2 * GAP, hb), (0, 0, 0), name="button", rgba=contrast(brgba, 0.2))], semantic="button",
+               joint_type="prismatic", xyz=(-L / 2 + Lb * 0.6, 0.0, z_b), axis=(0.0, 0.0, 1.0),
+               upper=u(rng, 0.015, 0.03), position="middle")
+    elif family == "wheel":
         a.part(body, [cylinder(wr, ww, (0, 0, 0), axis="y", name="wheel", rgba=contrast(rgba, 0.4))], semantic="wheel",
                joint_type="revolute", xyz=(-L / 2 + Lb * 0.7, 0, T * 0.8 + hb * 0.6), axis=(0.0, 1.0, 0.0), upper=round(2 * math.pi - 0.001, 3))
-    return a.build({"length": L, "width": W, "height": T, "button_length": Lb})
+    return a.build({"family": family, "length": L, "width": W, "height": T, "button_length": Lb, "wheel_width": ww})
 
 
-@register_generator("USB")
-def usb(rng: np.random.Generator) -> ObjectModel:
-    kind = choice(rng, ["pull_cap", "pull_cap", "pull_cap", "pull_cap", "swivel"])
+@register_generator("USB", ("pull_cap", "long_cap", "swivel"))
+def usb(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A short ribbed cap pulled off the connector, a long smooth cap, or a swivel cover."""
+    kind = "swivel" if family == "swivel" else "pull_cap"
     L, W, T = u(rng, 1.0, 1.4), u(rng, 0.35, 0.5), u(rng, 0.16, 0.24)
     rgba = color(rng, choice(rng, ["bright", "dark", "metal", "plastic"]))
     cap_rgba = rgba if rng.random() < 0.5 else color(rng, choice(rng, ["bright", "dark", "metal"]))
@@ -236,7 +262,7 @@ def usb(rng: np.random.Generator) -> ObjectModel:
     # is the one surface a pull can take it off by, and it must face the viewer
     toward = "front"
     a = Assembly("USB")
-    Lc = L * (u(rng, 0.18, 0.24) if kind == "pull_cap" else u(rng, 0.28, 0.35))  # connector + cap length
+    Lc = L * {"pull_cap": u(rng, 0.18, 0.22), "long_cap": u(rng, 0.26, 0.3), "swivel": u(rng, 0.28, 0.35)}[family]  # connector + cap length
     Lbody = L - Lc
     conn_w, conn_t = W * 0.6, T * 0.5
     if toward == "front":
@@ -260,7 +286,7 @@ def usb(rng: np.random.Generator) -> ObjectModel:
         cap = [along((Lc - GAP) / 2, Lc - GAP, W * 0.96, T * 0.96, "cap", cap_rgba, z=0.0)]
         # transverse grip ribs on the cap's top (their front faces are faces a thumb, or a
         # suction cup, pushes the cap off by)
-        n_rib = int(rng.integers(2, 4))
+        n_rib = int(rng.integers(2, 4)) if family == "pull_cap" else 0
         rh, rd = u(rng, 0.025, 0.035), 0.03
         for k in range(n_rib):
             s_rib = Lc * (0.85 - 0.55 * k / max(n_rib - 1, 1))
@@ -279,15 +305,18 @@ def usb(rng: np.random.Generator) -> ObjectModel:
         j0 = d * (-Lbody / 2)
         a.part(body, cover, semantic="cap", joint_type="revolute", xyz=(float(j0[0]), float(j0[1]), T + GAP + plate_t / 2),
                axis=(0.0, 0.0, 1.0), upper=u(rng, 2.6, 3.14))
-    return a.build({"kind": kind, "length": L, "width": W, "thickness": T, "points": toward})
+    return a.build({"family": family, "length": L, "width": W, "thickness": T, "cap_length": Lc})
 
 
-@register_generator("Toaster")
-def toaster(rng: np.random.Generator) -> ObjectModel:
-    W, D, H = u(rng, 0.7, 1.0), u(rng, 0.4, 0.6), u(rng, 0.5, 0.7)
+@register_generator("Toaster", ("lever_knob", "lever_only", "wide_lever_knob"))
+def toaster(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A two-slice toaster with a lever and a browning knob, one with a lever only, or a wide
+    four-slice toaster (two rows of slots) with a lever and a knob."""
+    W = u(rng, 0.95, 1.1) if family == "wide_lever_knob" else u(rng, 0.65, 0.85)
+    D, H = u(rng, 0.4, 0.6), u(rng, 0.5, 0.7)
     rgba = color(rng, choice(rng, ["metal", "appliance", "bright", "dark"]))
     a = Assembly("Toaster")
-    ns = int(rng.integers(1, 3))
+    ns = 2 if family == "wide_lever_knob" else 1
     shapes = [box((D, W, H), (0, 0, H / 2), name="body", rgba=rgba)]
     for k in range(ns):
         for j in range(2 if rng.random() < 0.3 else 1):
@@ -305,21 +334,24 @@ def toaster(rng: np.random.Generator) -> ObjectModel:
     # the lever slides up its slot; it rests at the bottom of the slot (the lower limit) under gravity
     a.part(body, lever, semantic="slider", joint_type="prismatic", xyz=(-D / 2 - 0.006 - GAP, ys, z0), axis=(0.0, 0.0, 1.0),
            upper=round(slot_h - lh, 4))
-    if rng.random() < 0.7:
+    if family != "lever_only":
         kr = u(rng, 0.04, 0.06)
         knob = [cylinder(kr, 0.05, (-0.025, 0, 0), axis="x", name="knob", rgba=contrast(rgba, 0.3)),
                 box((0.02, 0.012, kr * 1.6), (-0.055, 0, 0), name="knob", rgba=contrast(rgba, 0.5))]
         a.part(body, knob, semantic="knob", joint_type="revolute", xyz=(-D / 2 - GAP, -ys, H * u(rng, 0.3, 0.5)), axis=(-1.0, 0.0, 0.0), upper=u(rng, 1.5, 4.5))
-    return a.build({"width": W, "depth": D, "height": H, "slots": ns, "slot_height": slot_h})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "slots": ns, "slot_height": slot_h})
 
 
-@register_generator("Lamp")
-def lamp(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Lamp", ("short_arm", "long_arm", "big_shade"))
+def lamp(rng: np.random.Generator, family: str) -> ObjectModel:
+    """Proportion families: a short arm, a long arm, or a mid-length arm under a large shade
+    (their bands of arm length and shade size do not overlap)."""
     rgba = color(rng, choice(rng, ["metal", "dark", "bright", "plastic"]))
     shade_rgba = rgba if rng.random() < 0.5 else color(rng, choice(rng, ["bright", "appliance"]))
     a = Assembly("Lamp")
     br, bh = u(rng, 0.15, 0.25), u(rng, 0.04, 0.07)
-    la, lh = u(rng, 0.6, 0.9), u(rng, 0.3, 0.5)
+    la = {"short_arm": u(rng, 0.5, 0.62), "long_arm": u(rng, 0.85, 1.0), "big_shade": u(rng, 0.66, 0.8)}[family]
+    lh = u(rng, 0.3, 0.5)
     lean = u(rng, 0.2, 0.5)  # the arm leans forward (toward -x) at rest
     ar = 0.025
     round_base = bool(rng.random() < 0.6)
@@ -330,7 +362,7 @@ def lamp(rng: np.random.Generator) -> ObjectModel:
     # the arm's joint frame is tilted by the lean; +q tilts it back toward upright, gravity rests it on q=0
     arm_link = a.part(body, arm, semantic="arm", joint_type="revolute", xyz=(0.1, 0, bh + 0.06 + GAP), rpy=(0.0, -lean, 0.0),
                       axis=(0.0, 1.0, 0.0), upper=round(lean + u(rng, 0.2, 0.5), 4))
-    sr, sl = u(rng, 0.1, 0.16), u(rng, 0.15, 0.25)
+    sr, sl = (u(rng, 0.19, 0.24), u(rng, 0.26, 0.32)) if family == "big_shade" else (u(rng, 0.1, 0.15), u(rng, 0.15, 0.22))
     head = [
         cylinder(0.02, lh, (-lh / 2 - 0.01, 0, 0), axis="x", name="head_arm", rgba=rgba),
         cylinder(sr, sl, (-lh, 0, -sl / 2 + 0.02), name="shade", rgba=shade_rgba),
@@ -339,4 +371,4 @@ def lamp(rng: np.random.Generator) -> ObjectModel:
     # head frame world-aligned at rest: undo the lean; its weight in front of the pivot rests it on q=0
     a.part(arm_link, head, semantic="head", joint_type="revolute", xyz=(0, 0, la + 0.02 + GAP), rpy=(0.0, lean, 0.0),
            axis=(0.0, 1.0, 0.0), upper=u(rng, 0.7, 1.1))
-    return a.build({"base_radius": br, "arm_length": la, "head_length": lh, "lean": lean, "shade_radius": sr})
+    return a.build({"family": family, "base_radius": br, "arm_length": la, "head_length": lh, "lean": lean, "shade_radius": sr})

@@ -120,9 +120,9 @@ def _cell_grid(
                 )
 
 
-@register_generator("StorageFurniture")
-def storage_furniture(rng: np.random.Generator) -> ObjectModel:
-    layout = choice(rng, ["drawers", "doors", "drawers_over_doors", "columns", "wardrobe", "nightstand"])
+@register_generator("StorageFurniture", ("drawers", "doors", "drawers_over_doors", "columns", "wardrobe", "nightstand"))
+def storage_furniture(rng: np.random.Generator, family: str) -> ObjectModel:
+    layout = family
     W = u(rng, 0.55, 1.1)
     D = u(rng, 0.4, 0.6)
     H = {"wardrobe": u(rng, 1.3, 1.6), "nightstand": u(rng, 0.5, 0.7)}.get(layout, u(rng, 0.6, 1.25))
@@ -181,14 +181,14 @@ def storage_furniture(rng: np.random.Generator) -> ObjectModel:
         _cell_grid(a, body, rng, D=D, y0=c0, y1=c1, z0=z0, z1=z1, t=t, rows=rows, column_label=lab, cover=cover, **common)
     a.robot.link(body).add(*dividers)
     return a.build(
-        {"layout": layout, "width": W, "depth": D, "height": H, "wall": t, "plinth": plinth, "handle": handle,
+        {"family": family, "width": W, "depth": D, "height": H, "wall": t, "plinth": plinth, "handle": handle,
          "parts": [p.semantic for p in a.parts]}
     )
 
 
-@register_generator("Table")
-def table(rng: np.random.Generator) -> ObjectModel:
-    layout = choice(rng, ["drawer_row", "pedestal_drawers", "pedestal_door", "two_pedestals"])
+@register_generator("Table", ("drawer_row", "pedestal_drawers", "pedestal_door", "two_pedestals"))
+def table(rng: np.random.Generator, family: str) -> ObjectModel:
+    layout = family
     W, D, H = u(rng, 1.0, 1.5), u(rng, 0.55, 0.8), u(rng, 0.65, 0.8)
     tt = u(rng, 0.03, 0.05)
     ov = u(rng, 0.02, 0.05)
@@ -250,20 +250,24 @@ def table(rng: np.random.Generator) -> ObjectModel:
     for y0, y1, z0, z1, rows, lab, cover in cells:
         _cell_grid(a, body, rng, D=Ds, y0=y0, y1=y1, z0=z0, z1=z1, t=t, rows=rows, column_label=lab, cover=cover, dividers=dividers, **common)
     a.robot.link(body).add(*dividers)
-    return a.build({"layout": layout, "width": W, "depth": D, "height": H, "handle": handle, "parts": [p.semantic for p in a.parts]})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "handle": handle, "parts": [p.semantic for p in a.parts]})
 
 
-@register_generator("Safe")
-def safe(rng: np.random.Generator) -> ObjectModel:
-    W, D, H = u(rng, 0.5, 0.85), u(rng, 0.5, 0.75), u(rng, 0.5, 1.0)
+@register_generator("Safe", ("cube_knob", "tall_bar", "wide_bar"))
+def safe(rng: np.random.Generator, family: str) -> ObjectModel:
+    """``cube_knob``: a small cube with a knob and a keypad; ``tall_bar``: an upright safe with a
+    bar handle and a shelf; ``wide_bar``: a low, wide one with a bar handle."""
+    W, D, H = {"cube_knob": (u(rng, 0.5, 0.62), u(rng, 0.5, 0.62), u(rng, 0.5, 0.62)),
+               "tall_bar": (u(rng, 0.5, 0.65), u(rng, 0.5, 0.65), u(rng, 0.85, 1.0)),
+               "wide_bar": (u(rng, 0.75, 0.9), u(rng, 0.55, 0.75), u(rng, 0.45, 0.58))}[family]
     t = u(rng, 0.04, 0.07)
     body_rgba = color(rng, choice(rng, ["dark", "metal", "appliance"]))
     door_rgba = body_rgba if rng.random() < 0.7 else contrast(body_rgba, 0.15)
-    handle = choice(rng, ["bar", "knob", "bar"])
+    handle = "knob" if family == "cube_knob" else "bar"
     handle_rgba = color(rng, "metal")
     a = Assembly("Safe")
     shapes = hollow_box(D, W, H, t, body_rgba, open_face="-x")
-    if rng.random() < 0.6:
+    if family == "tall_bar":
         shapes.append(box((D - 2 * t, W - 2 * t, 0.015), (0, 0, H * u(rng, 0.4, 0.6)), name="shelf", rgba=contrast(body_rgba, 0.1)))
     body = a.body(shapes)
     ft = u(rng, 0.05, 0.08)
@@ -272,23 +276,25 @@ def safe(rng: np.random.Generator) -> ObjectModel:
     Wd, Hd = W - 2 * GAP, H - 2 * GAP
     dial_r = u(rng, 0.04, 0.07)
     extra = [cylinder(dial_r, 0.025, (-0.0125, sgn * Wd * 0.5, Hd * 0.12), axis="x", name="dial", rgba=contrast(door_rgba, 0.4))]
-    if rng.random() < 0.5:
+    if family == "cube_knob":
         extra.append(box((0.004, 0.08, 0.05), (-0.002, sgn * Wd * 0.5, -Hd * 0.12), name="keypad", rgba=(0.1, 0.3, 0.2, 1.0)))
     side_door(
         a, body, x_front=-D / 2 - GAP, y0=-Wd / 2, y1=Wd / 2, z0=GAP, z1=H - GAP, t=ft, hinge=hinge,
         rgba=door_rgba, handle=handle, handle_rgba=handle_rgba, upper=_door_upper(rng), extra=extra,
     )
-    return a.build({"width": W, "depth": D, "height": H, "wall": t, "door_thickness": ft, "hinge": hinge, "handle": handle})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "wall": t, "door_thickness": ft, "hinge": hinge, "handle": handle})
 
 
-@register_generator("Door")
-def door(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Door", ("panel_knob", "flat_lever", "glazed_lever"))
+def door(rng: np.random.Generator, family: str) -> ObjectModel:
+    """``panel_knob``: raised panels and a knob; ``flat_lever``: a flat slab with a lever bar;
+    ``glazed_lever``: a glass pane in the upper half and a lever bar."""
     Wo, Ho = u(rng, 0.6, 0.85), u(rng, 1.25, 1.55)
     fw, fd = u(rng, 0.05, 0.1), u(rng, 0.1, 0.18)
     threshold = bool(rng.random() < 0.5)
     frame_rgba = color(rng, choice(rng, ["wood", "appliance"]))
     door_rgba = color(rng, choice(rng, ["wood", "appliance", "bright"]))
-    handle = choice(rng, ["bar", "knob"])
+    handle = "knob" if family == "panel_knob" else "bar"
     handle_rgba = color(rng, choice(rng, ["metal", "dark"]))
     a = Assembly("Door")
     tb = fw * 0.5 if threshold else 0.0
@@ -302,9 +308,11 @@ def door(rng: np.random.Generator) -> ObjectModel:
     body = a.body(shapes, semantic="frame")
     ft = u(rng, 0.035, 0.06)
     panels = []
-    if rng.random() < 0.5:  # raised panels (cosmetic)
+    if family == "panel_knob":  # raised panels
         for zc in (0.25, -0.22):
             panels.append(box((0.01, (Wo - 2 * GAP) * 0.7, Ho * 0.35), (-0.005, 0, zc * Ho), name="door_panel", rgba=contrast(door_rgba, 0.08)))
+    elif family == "glazed_lever":  # a glass pane in the upper half
+        panels.append(box((0.006, (Wo - 2 * GAP) * 0.6, Ho * 0.38), (-0.003, 0, 0.22 * Ho), name="window", rgba=(0.55, 0.7, 0.8, 1.0)))
     hinge = choice(rng, ["left", "right"])
     sgn = -1.0 if hinge == "left" else 1.0
     panels = shifted(panels, dy=sgn * (Wo - 2 * GAP) / 2)
@@ -312,29 +320,26 @@ def door(rng: np.random.Generator) -> ObjectModel:
         a, body, x_front=ft / 2, y0=-Wo / 2 + GAP, y1=Wo / 2 - GAP, z0=tb + GAP, z1=tb + Ho - GAP, t=ft,
         hinge=hinge, rgba=door_rgba, handle=handle, handle_rgba=handle_rgba, upper=u(rng, 1.4, 1.9), extra=panels,
     )
-    return a.build({"width": Wo, "height": Ho, "frame_width": fw, "frame_depth": fd, "hinge": hinge, "handle": handle})
+    return a.build({"family": family, "width": Wo, "height": Ho, "frame_width": fw, "frame_depth": fd, "hinge": hinge, "handle": handle})
 
 
-def _appliance_rows(rng):
-    return choice(
-        rng,
-        [
-            [(1.0, "door")],
-            [(0.38, "door"), (1.0, "door")],
-            [(1.0, "door2")],
-            [(1.0, "door2"), (0.45, "door")],
-        ],
-    )
+#: The door layouts of a refrigerator family, top to bottom.
+FRIDGE_ROWS = {
+    "single": [(1.0, "door")],
+    "top_freezer": [(0.38, "door"), (1.0, "door")],
+    "side_by_side": [(1.0, "door2")],
+    "french": [(1.0, "door2"), (0.45, "door")],
+}
 
 
-@register_generator("Refrigerator")
-def refrigerator(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Refrigerator", tuple(FRIDGE_ROWS))
+def refrigerator(rng: np.random.Generator, family: str) -> ObjectModel:
     W, D, H = u(rng, 0.55, 0.85), u(rng, 0.55, 0.7), u(rng, 1.2, 1.6)
     t = u(rng, 0.03, 0.05)
     body_rgba = color(rng, choice(rng, ["appliance", "metal", "appliance", "bright"]))
     handle = choice(rng, ["bar", "bar", "none"])
     handle_rgba = color(rng, choice(rng, ["metal", "dark"]))
-    rows = _appliance_rows(rng)
+    rows = FRIDGE_ROWS[family]
     feet = u(rng, 0.0, 0.05)
     a = Assembly("Refrigerator")
     shapes = hollow_box(D, W, H - feet, t, body_rgba, open_face="-x", z0=feet)
@@ -350,11 +355,13 @@ def refrigerator(rng: np.random.Generator) -> ObjectModel:
         column_label=None, dividers=dividers, cover=(-W / 2 + GAP, W / 2 - GAP),
     )
     a.robot.link(body).add(*dividers)
-    return a.build({"width": W, "depth": D, "height": H, "rows": [k for _, k in rows], "handle": handle})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "rows": [k for _, k in rows], "handle": handle})
 
 
-@register_generator("Microwave")
-def microwave(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Microwave", ("panel_right_bar", "panel_right_flush", "panel_left_bar"))
+def microwave(rng: np.random.Generator, family: str) -> ObjectModel:
+    """The control panel beside the door on the camera's right (the door hinged on the left) or
+    on its left (hinged on the right); a bar handle or a flush, handle-less door."""
     W, D, H = u(rng, 0.75, 1.0), u(rng, 0.5, 0.65), u(rng, 0.42, 0.6)
     t = u(rng, 0.025, 0.04)
     body_rgba = color(rng, choice(rng, ["appliance", "metal", "dark"]))
@@ -362,17 +369,19 @@ def microwave(rng: np.random.Generator) -> ObjectModel:
     a = Assembly("Microwave")
     shapes = hollow_box(D, W, H, t, body_rgba, open_face="-x")
     panel_rgba = contrast(body_rgba, 0.2)
-    y_split = -W / 2 + pw
+    side = 1.0 if family == "panel_left_bar" else -1.0  # +1: the panel on +y (the camera's left)
+    y_split = side * (W / 2 - pw)
+    yp = side * (W / 2 - pw / 2)
     shapes.append(box((D - t, t, H - 2 * t), (-t / 2, y_split, H / 2), name="body", rgba=body_rgba))
-    shapes.append(box((0.02, pw - 2 * GAP, H - 2 * GAP), (-D / 2 - 0.01, -W / 2 + pw / 2, H / 2), name="control_panel", rgba=panel_rgba))
+    shapes.append(box((0.02, pw - 2 * GAP, H - 2 * GAP), (-D / 2 - 0.01, yp, H / 2), name="control_panel", rgba=panel_rgba))
     for k in range(int(rng.integers(2, 6))):
-        shapes.append(box((0.01, pw * 0.5, H * 0.06), (-D / 2 - 0.025, -W / 2 + pw / 2, H * (0.8 - 0.12 * k)), name="panel_button", rgba=contrast(panel_rgba, 0.3)))
-    shapes.append(box((D - 2 * t, W - pw - 2 * t, 0.01), (0, (y_split + W / 2) / 2, t + 0.02), name="turntable", rgba=(0.8, 0.85, 0.85, 1.0)))
+        shapes.append(box((0.01, pw * 0.5, H * 0.06), (-D / 2 - 0.025, yp, H * (0.8 - 0.12 * k)), name="panel_button", rgba=contrast(panel_rgba, 0.3)))
+    shapes.append(box((D - 2 * t, W - pw - 2 * t, 0.01), (0, (y_split - side * W / 2) / 2, t + 0.02), name="turntable", rgba=(0.8, 0.85, 0.85, 1.0)))
     body = a.body(shapes)
     ft = u(rng, 0.03, 0.05)
-    handle = choice(rng, ["bar", "none", "bar"])
-    y0, y1 = y_split + GAP, W / 2 - GAP
-    hinge = "left" if rng.random() < 0.85 else "right"
+    handle = "none" if family == "panel_right_flush" else "bar"
+    y0, y1 = (y_split + GAP, W / 2 - GAP) if side < 0 else (-W / 2 + GAP, y_split - GAP)
+    hinge = "left" if side < 0 else "right"
     sgn = -1.0 if hinge == "left" else 1.0
     win = [box((0.004, (y1 - y0) * 0.6, (H - 2 * GAP) * 0.6), (-0.002, sgn * (y1 - y0) * 0.45, 0), name="window", rgba=(0.08, 0.08, 0.1, 1.0))]
     side_door(
@@ -380,17 +389,20 @@ def microwave(rng: np.random.Generator) -> ObjectModel:
         rgba=body_rgba, handle=handle, handle_rgba=color(rng, choice(rng, ["metal", "dark"])),
         upper=_door_upper(rng), extra=win,
     )
-    return a.build({"width": W, "depth": D, "height": H, "panel_width": pw, "hinge": hinge, "handle": handle})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "panel_width": pw, "hinge": hinge, "handle": handle})
 
 
-@register_generator("Oven")
-def oven(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Oven", ("range_bar", "wall_bar", "range_knobs"))
+def oven(rng: np.random.Generator, family: str) -> ObjectModel:
+    """``range_bar``: a free-standing range (cooktop, plinth) with a bar handle; ``wall_bar``: a
+    built-in wall oven (no cooktop, no plinth) with a bar handle; ``range_knobs``: a range whose
+    door has two knob pulls."""
     W, D, H = u(rng, 0.6, 0.9), u(rng, 0.55, 0.7), u(rng, 0.65, 0.95)
     t = u(rng, 0.03, 0.05)
     body_rgba = color(rng, choice(rng, ["appliance", "metal", "dark"]))
     ph = u(rng, 0.1, 0.16)
-    plinth = u(rng, 0.0, 0.08)
-    cooktop = bool(rng.random() < 0.5)
+    plinth = 0.0 if family == "wall_bar" else u(rng, 0.02, 0.08)
+    cooktop = family != "wall_bar"
     a = Assembly("Oven")
     Hc = H - ph - plinth
     shapes = hollow_box(D, W, Hc, t, body_rgba, open_face="-x", z0=plinth)
@@ -410,7 +422,7 @@ def oven(rng: np.random.Generator) -> ObjectModel:
     ft = u(rng, 0.035, 0.055)
     hd = Hc - 2 * GAP
     wd = W - 2 * GAP
-    handle = choice(rng, ["bar", "bar", "knob"])
+    handle = "knob" if family == "range_knobs" else "bar"
     hrgba = color(rng, "metal")
     door_rgba = body_rgba if rng.random() < 0.6 else color(rng, "dark")
     dshapes = [box((ft, wd, hd), (ft / 2, 0, hd / 2), name="door", rgba=door_rgba)]
@@ -426,11 +438,13 @@ def oven(rng: np.random.Generator) -> ObjectModel:
         body, dshapes, semantic="door", joint_type="revolute",
         xyz=(-D / 2 - GAP - ft, 0.0, plinth + GAP), axis=(0.0, -1.0, 0.0), upper=u(rng, 1.4, 1.6),
     )
-    return a.build({"width": W, "depth": D, "height": H, "panel_height": ph, "cooktop": cooktop, "handle": handle})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "panel_height": ph, "cooktop": cooktop, "handle": handle})
 
 
-@register_generator("WashingMachine")
-def washing_machine(rng: np.random.Generator) -> ObjectModel:
+@register_generator("WashingMachine", ("round_left", "round_right", "square_door"))
+def washing_machine(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A front loader whose round porthole door hinges on the camera's left or right, or one with
+    a square door around a round window (hinged on either side)."""
     W, D, H = u(rng, 0.55, 0.7), u(rng, 0.55, 0.7), u(rng, 0.8, 0.95)
     body_rgba = color(rng, choice(rng, ["appliance", "appliance", "metal", "dark"]))
     ph = u(rng, 0.1, 0.15)
@@ -444,11 +458,13 @@ def washing_machine(rng: np.random.Generator) -> ObjectModel:
     shapes.append(cylinder(r * 0.85, 0.004, (-D / 2 - 0.002, 0, zc), axis="x", name="drum", rgba=(0.2, 0.2, 0.22, 1.0)))
     body = a.body(shapes)
     ft = u(rng, 0.05, 0.08)
-    hinge = choice(rng, ["left", "right"])
+    hinge = {"round_left": "left", "round_right": "right"}.get(family) or choice(rng, ["left", "right"])
     sgn = -1.0 if hinge == "left" else 1.0
     ring_rgba = choice(rng, [contrast(body_rgba, 0.3), color(rng, "metal"), body_rgba])
+    door = (cylinder(r, ft, (ft / 2, sgn * r, 0), axis="x", name="door", rgba=ring_rgba) if family != "square_door"
+            else box((ft, 2 * r, 2 * r), (ft / 2, sgn * r, 0), name="door", rgba=ring_rgba))
     dshapes = [
-        cylinder(r, ft, (ft / 2, sgn * r, 0), axis="x", name="door", rgba=ring_rgba),
+        door,
         cylinder(r * 0.7, 0.006, (-0.003, sgn * r, 0), axis="x", name="glass", rgba=(0.3, 0.4, 0.5, 1.0)),
         box((0.04, 0.05, r * 0.6), (-0.02, sgn * (2 * r - 0.04), 0), name="handle", rgba=contrast(ring_rgba, 0.3)),
     ]
@@ -458,30 +474,34 @@ def washing_machine(rng: np.random.Generator) -> ObjectModel:
         body, dshapes, semantic="door", joint_type="revolute", xyz=(x_front - ft, yh, zc),
         axis=(0.0, 0.0, sgn), upper=_door_upper(rng),
     )
-    return a.build({"width": W, "depth": D, "height": H, "door_radius": r, "hinge": hinge})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "door_radius": r, "hinge": hinge})
 
 
-@register_generator("Box")
-def storage_box(rng: np.random.Generator) -> ObjectModel:
-    W, D, H = u(rng, 0.55, 1.2), u(rng, 0.45, 0.85), u(rng, 0.3, 0.7)
+@register_generator("Box", ("flush_lid", "overhang_tab", "chest"))
+def storage_box(rng: np.random.Generator, family: str) -> ObjectModel:
+    """``flush_lid``: a thin lid flush with the walls, no tab; ``overhang_tab``: an overhanging lid
+    with a front tab; ``chest``: a tall wooden chest with a thick lid and a tab."""
+    tall = family == "chest"
+    W, D, H = u(rng, 0.55, 1.2), u(rng, 0.45, 0.85), u(rng, 0.5, 0.7) if tall else u(rng, 0.3, 0.5)
     t = u(rng, 0.02, 0.04)
-    body_rgba = color(rng, choice(rng, ["wood", "bright", "plastic"]))
+    body_rgba = color(rng, "wood" if tall else choice(rng, ["wood", "bright", "plastic"]))
     lid_rgba = body_rgba if rng.random() < 0.6 else color(rng, choice(rng, ["wood", "bright", "plastic"]))
     a = Assembly("Box")
     shapes = hollow_box(D, W, H, t, body_rgba, open_face="+z")
     body = a.body(shapes)
-    ov = u(rng, 0.0, 0.02)
-    tab = choice(rng, ["tab", "none"])
+    ov = 0.0 if family == "flush_lid" else u(rng, 0.01, 0.025)
+    tab = "none" if family == "flush_lid" else "tab"
+    lt = u(rng, 0.05, 0.08) if tall else u(rng, 0.025, 0.045)
     lid_on_top(
-        a, body, x0=-D / 2 - ov, x1=D / 2, W=W + 2 * ov, z=H, t=u(rng, 0.025, 0.06), rgba=lid_rgba,
-        upper=u(rng, 1.7, 2.2), handle="none" if tab == "none" else "tab", handle_rgba=color(rng, "metal"),
+        a, body, x0=-D / 2 - ov, x1=D / 2, W=W + 2 * ov, z=H, t=lt, rgba=lid_rgba,
+        upper=u(rng, 1.7, 2.2), handle=tab, handle_rgba=color(rng, "metal"),
     )
-    return a.build({"width": W, "depth": D, "height": H, "wall": t, "tab": tab})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "wall": t, "lid_thickness": lt, "tab": tab})
 
 
-@register_generator("TrashCan")
-def trash_can(rng: np.random.Generator) -> ObjectModel:
-    kind = choice(rng, ["box_lid", "round_lid", "round_lid", "cabinet"])
+@register_generator("TrashCan", ("box_lid", "round_lid", "cabinet"))
+def trash_can(rng: np.random.Generator, family: str) -> ObjectModel:
+    kind = family
     W, D, H = u(rng, 0.4, 0.65), u(rng, 0.4, 0.6), u(rng, 0.6, 1.0)
     body_rgba = color(rng, choice(rng, ["metal", "plastic", "bright"]))
     lid_rgba = body_rgba if rng.random() < 0.5 else color(rng, choice(rng, ["plastic", "dark", "metal"]))
@@ -509,17 +529,20 @@ def trash_can(rng: np.random.Generator) -> ObjectModel:
         shapes.append(box((0.06, r * 0.5, 0.06), (r + 0.03, 0, H - 0.04), name="hinge_block", rgba=contrast(body_rgba, 0.2)))
         body = a.body(shapes)
         lid_on_top(a, body, x0=-r - 0.01, x1=r + 0.01, W=2 * r + 0.02, z=H, t=u(rng, 0.03, 0.06), rgba=lid_rgba, upper=u(rng, 1.4, 1.9), shape="cylinder", handle=choice(rng, ["tab", "none"]))
-    return a.build({"kind": kind, "width": W, "depth": D, "height": H})
+    return a.build({"family": family, "width": W, "depth": D, "height": H})
 
 
-@register_generator("Toilet")
-def toilet(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Toilet", ("tank_round", "tank_elongated", "tankless"))
+def toilet(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A close-coupled toilet with a round or an elongated (longer, narrower-looking) bowl, or a
+    tankless one with a low back block."""
     s = u(rng, 1.1, 1.35)  # the whole toilet is designed at unit size then scaled by s
     rgba = color(rng, "ceramic", 0.02)
     seat_rgba = rgba if rng.random() < 0.6 else color(rng, choice(rng, ["plastic", "wood"]))
-    r = u(rng, 0.18, 0.22) * s
+    r = (u(rng, 0.22, 0.25) if family == "tank_elongated" else u(rng, 0.17, 0.2)) * s
     hb = u(rng, 0.36, 0.42) * s
-    tank_d, tank_w, tank_h = u(rng, 0.16, 0.22) * s, u(rng, 0.38, 0.48) * s, u(rng, 0.3, 0.4) * s
+    tank_d, tank_w = u(rng, 0.16, 0.22) * s, u(rng, 0.38, 0.48) * s
+    tank_h = (u(rng, 0.06, 0.1) if family == "tankless" else u(rng, 0.3, 0.4)) * s
     a = Assembly("Toilet")
     x_tank = 0.0
     bowl_x = x_tank - tank_d / 2 - r - 0.02 * s
@@ -530,7 +553,7 @@ def toilet(rng: np.random.Generator) -> ObjectModel:
         box((2 * r * 0.7, r * 0.9, hb * 0.5), (bowl_x + 0.03 * s, 0, hb * 0.25), name="pedestal", rgba=rgba),
         cylinder(r * 0.75, 0.004, (bowl_x, 0, hb + 0.002), name="water", rgba=(0.6, 0.75, 0.85, 1.0), collision=False),
     ]
-    if rng.random() < 0.6:
+    if family != "tankless" and rng.random() < 0.6:
         shapes.append(box((0.05 * s, 0.08 * s, 0.02 * s), (x_tank - tank_d / 2 - 0.025 * s, tank_w * 0.3, hb + 0.05 * s + tank_h * 0.85), name="flush_lever", rgba=color(rng, "metal")))
     body = a.body(shapes)
     ts, tl = u(rng, 0.025, 0.04) * s, u(rng, 0.02, 0.035) * s
@@ -547,15 +570,20 @@ def toilet(rng: np.random.Generator) -> ObjectModel:
         seat, lid, semantic="lid", joint_type="revolute", xyz=(0.002, 0, ts + GAP),
         axis=(0.0, 1.0, 0.0), upper=u(rng, 1.4, 1.52),
     )
-    return a.build({"size": s, "bowl_radius": r, "bowl_height": hb, "tank": [tank_d, tank_w, tank_h]})
+    return a.build({"family": family, "size": s, "bowl_radius": r, "bowl_height": hb, "tank": [tank_d, tank_w, tank_h]})
 
 
-@register_generator("FoldingChair")
-def folding_chair(rng: np.random.Generator) -> ObjectModel:
+@register_generator("FoldingChair", ("standard", "high_back", "wide_seat"))
+def folding_chair(rng: np.random.Generator, family: str) -> ObjectModel:
+    """Proportion families: a standard chair, one with a high back, one with a wide, shallow seat
+    (their bands of back height and seat width do not overlap)."""
     s = u(rng, 1.25, 1.5)
     frame_rgba = color(rng, choice(rng, ["metal", "dark", "wood"]))
     seat_rgba = color(rng, choice(rng, ["wood", "bright", "dark", "plastic"]))
-    w, d, hs, hb = u(rng, 0.4, 0.48) * s, u(rng, 0.38, 0.45) * s, u(rng, 0.42, 0.48) * s, u(rng, 0.75, 0.9) * s
+    w = (u(rng, 0.52, 0.58) if family == "wide_seat" else u(rng, 0.4, 0.46)) * s
+    d = (u(rng, 0.34, 0.38) if family == "wide_seat" else u(rng, 0.39, 0.45)) * s
+    hs = u(rng, 0.42, 0.48) * s
+    hb = (u(rng, 0.98, 1.08) if family == "high_back" else u(rng, 0.75, 0.88)) * s
     lw = 0.025 * s
     a = Assembly("FoldingChair")
     shapes = []
@@ -574,4 +602,4 @@ def folding_chair(rng: np.random.Generator) -> ObjectModel:
         body, [box((L, w, st), (-L / 2, 0, st / 2), name="seat", rgba=seat_rgba)], semantic="seat",
         joint_type="revolute", xyz=(xh, 0, hs), axis=(0.0, 1.0, 0.0), upper=u(rng, 1.3, 1.5),
     )
-    return a.build({"size": s, "seat_width": w, "seat_depth": d, "seat_height": hs, "back_height": hb})
+    return a.build({"family": family, "size": s, "seat_width": w, "seat_depth": d, "seat_height": hs, "back_height": hb})

@@ -22,16 +22,19 @@ from robmrag.assets.generators.base import (
 from robmrag.assets.urdf import Shape, box, cylinder
 
 
-@register_generator("Lighter")
-def lighter(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Lighter", ("side", "back", "squat_side"))
+def lighter(rng: np.random.Generator, family: str) -> ObjectModel:
     """A flip-top (Zippo-style) lighter: the lid hinges on one narrow side of the case and swings
     over in the plane of the wide faces. ``side``: the wide face looks at the camera, the hinge is
     on the +y narrow side (axis along x); ``back``: the lighter is turned a quarter turn, its
-    narrow face toward the camera and the hinge on the back narrow side (axis along y)."""
-    W, D, Hb, Hl = u(rng, 0.45, 0.65), u(rng, 0.22, 0.32), u(rng, 0.6, 0.85), u(rng, 0.22, 0.32)
+    narrow face toward the camera and the hinge on the back narrow side (axis along y);
+    ``squat_side``: a short, wide case hinged on the side."""
+    W, D = (u(rng, 0.6, 0.75), u(rng, 0.25, 0.35)) if family == "squat_side" else (u(rng, 0.45, 0.58), u(rng, 0.22, 0.3))
+    Hb = u(rng, 0.38, 0.5) if family == "squat_side" else u(rng, 0.62, 0.85)
+    Hl = u(rng, 0.22, 0.32)
     rgba = color(rng, choice(rng, ["metal", "bright", "dark"]))
     lid_rgba = rgba if rng.random() < 0.7 else contrast(rgba, 0.2)
-    hinge = choice(rng, ["back", "side"])
+    hinge = "back" if family == "back" else "side"
     a = Assembly("Lighter")
     # (x, y) extents of the case: the wide dimension W runs across the hinge's swing
     ex, ey = (W, D) if hinge == "back" else (D, W)
@@ -50,10 +53,11 @@ def lighter(rng: np.random.Generator) -> ObjectModel:
         # side hinge on the +y top edge: the lid swings up and over to the +y side (axis -x)
         a.part(body, [box((D, W, Hl), (0, -W / 2, Hl / 2), name="lid", rgba=lid_rgba)], semantic="lid", joint_type="revolute",
                xyz=(0.0, W / 2, Hb + GAP), axis=(-1.0, 0.0, 0.0), upper=upper)
-    return a.build({"width": W, "depth": D, "body_height": Hb, "lid_height": Hl, "hinge": hinge})
+    return a.build({"family": family, "width": W, "depth": D, "body_height": Hb, "lid_height": Hl, "hinge": hinge})
 
 
-def _two_leg_tool(rng: np.random.Generator, category: str, semantic: str, *, jaw: float, grip: float, upper: tuple[float, float]) -> ObjectModel:
+def _two_leg_tool(rng: np.random.Generator, category: str, semantic: str, *, jaw: float, grip: float,
+                  upper: tuple[float, float], family: str, heavy: bool = False) -> ObjectModel:
     """Scissors and pliers: two legs crossing at a vertical pivot, lying flat; one leg is the body.
 
     Each leg is one rigid piece: its jaw/blade points to +y, its handle to -y and splays to the
@@ -65,8 +69,8 @@ def _two_leg_tool(rng: np.random.Generator, category: str, semantic: str, *, jaw
     """
     rgba = color(rng, "metal")
     grip_rgba = color(rng, choice(rng, ["bright", "dark", "plastic"]))
-    t = u(rng, 0.05, 0.07)
-    wj = u(rng, 0.1, 0.14)
+    t = u(rng, 0.075, 0.09) if heavy else u(rng, 0.05, 0.065)
+    wj = u(rng, 0.15, 0.18) if heavy else u(rng, 0.1, 0.13)
     ring = bool(rng.random() < 0.5) if category == "Scissors" else False
     hh = round(max(t * 1.3, wj * u(rng, 0.8, 1.0)), 4)  # grip height (pliers)
     rr = u(rng, 0.11, 0.16)
@@ -95,23 +99,36 @@ def _two_leg_tool(rng: np.random.Generator, category: str, semantic: str, *, jaw
     # +q about +z swings +y (the jaw) toward -x: the open direction of the leg with sgn = +1
     a.part(body, leg(s_mov, 0.0, -z_j), semantic=semantic, joint_type="revolute", xyz=(0.0, 0.0, z_j),
            axis=(0.0, 0.0, s_mov), upper=u(rng, *upper))
-    return a.build({"jaw_length": jaw, "grip_length": grip, "thickness": t, "width": wj})
+    return a.build({"family": family, "jaw_length": jaw, "grip_length": grip, "thickness": t, "width": wj})
 
 
-@register_generator("Scissors")
-def scissors(rng: np.random.Generator) -> ObjectModel:
-    return _two_leg_tool(rng, "Scissors", "blade", jaw=u(rng, 0.7, 1.0), grip=u(rng, 0.35, 0.5), upper=(0.5, 0.9))
+@register_generator("Scissors", ("long_blade", "short_blade", "heavy"))
+def scissors(rng: np.random.Generator, family: str) -> ObjectModel:
+    """Proportion families: long blades, short blades with long grips, or heavy shears (thick,
+    wide legs); their bands of blade length and leg width do not overlap."""
+    jaw, grip = {"long_blade": (u(rng, 0.88, 1.0), u(rng, 0.33, 0.4)),
+                 "short_blade": (u(rng, 0.58, 0.7), u(rng, 0.44, 0.52)),
+                 "heavy": (u(rng, 0.74, 0.84), u(rng, 0.38, 0.46))}[family]
+    return _two_leg_tool(rng, "Scissors", "blade", jaw=jaw, grip=grip, upper=(0.5, 0.9), family=family,
+                         heavy=family == "heavy")
 
 
-@register_generator("Pliers")
-def pliers(rng: np.random.Generator) -> ObjectModel:
-    return _two_leg_tool(rng, "Pliers", "leg", jaw=u(rng, 0.3, 0.45), grip=u(rng, 0.8, 1.1), upper=(0.3, 0.55))
+@register_generator("Pliers", ("long_nose", "combination", "heavy"))
+def pliers(rng: np.random.Generator, family: str) -> ObjectModel:
+    """Proportion families: long-nose pliers, combination pliers (short jaws, long grips) or heavy
+    pliers (thick, wide legs); their bands of jaw length and leg width do not overlap."""
+    jaw, grip = {"long_nose": (u(rng, 0.46, 0.56), u(rng, 0.72, 0.82)),
+                 "combination": (u(rng, 0.28, 0.36), u(rng, 0.9, 1.1)),
+                 "heavy": (u(rng, 0.36, 0.44), u(rng, 0.8, 0.9))}[family]
+    return _two_leg_tool(rng, "Pliers", "leg", jaw=jaw, grip=grip, upper=(0.3, 0.55), family=family,
+                         heavy=family == "heavy")
 
 
-@register_generator("Bottle")
-def bottle(rng: np.random.Generator) -> ObjectModel:
-    r, H = u(rng, 0.18, 0.3), u(rng, 0.8, 1.2)
-    square = bool(rng.random() < 0.3)
+@register_generator("Bottle", ("round", "square", "flask"))
+def bottle(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A round bottle, a square one, or a tall narrow flask."""
+    r, H = (u(rng, 0.13, 0.17), u(rng, 1.2, 1.4)) if family == "flask" else (u(rng, 0.19, 0.3), u(rng, 0.8, 1.1))
+    square = family == "square"
     rgba = color(rng, choice(rng, ["bright", "plastic", "appliance"]))
     cap_rgba = color(rng, choice(rng, ["bright", "dark", "plastic", "metal"]))
     rn, hn = u(rng, 0.06, 0.1), u(rng, 0.08, 0.16)
@@ -129,15 +146,17 @@ def bottle(rng: np.random.Generator) -> ObjectModel:
     # the cap screws over the neck: its lower 60% overlaps it (parent and child do not collide)
     a.part(body, [cylinder(rc, hc, (0, 0, hc / 2), name="cap", rgba=cap_rgba)], semantic="cap", joint_type="prismatic",
            xyz=(0.0, 0.0, z_top - 0.6 * hc + GAP), axis=(0.0, 0.0, 1.0), upper=round(0.6 * hc + u(rng, 0.1, 0.2), 4))
-    return a.build({"radius": r, "height": H, "square": square, "neck_radius": rn, "cap_height": hc})
+    return a.build({"family": family, "radius": r, "height": H, "neck_radius": rn, "cap_height": hc})
 
 
-@register_generator("KitchenPot")
-def kitchen_pot(rng: np.random.Generator) -> ObjectModel:
-    r, H = u(rng, 0.35, 0.5), u(rng, 0.3, 0.5)
+@register_generator("KitchenPot", ("two_handles", "long_handle", "stock_pot"))
+def kitchen_pot(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A casserole with two side handles, a saucepan with one long handle, or a tall stock pot
+    with two side handles."""
+    r, H = (u(rng, 0.3, 0.38), u(rng, 0.55, 0.7)) if family == "stock_pot" else (u(rng, 0.38, 0.5), u(rng, 0.28, 0.45))
     rgba = color(rng, choice(rng, ["metal", "dark", "bright"]))
     lid_rgba = rgba if rng.random() < 0.5 else color(rng, choice(rng, ["metal", "dark"]))
-    kind = choice(rng, ["two_handles", "two_handles", "long_handle"])
+    kind = "long_handle" if family == "long_handle" else "two_handles"
     a = Assembly("KitchenPot")
     shapes = [cylinder(r, H, (0, 0, H / 2), name="body", rgba=rgba)]
     hr = color(rng, choice(rng, ["dark", "metal"]))
@@ -157,14 +176,16 @@ def kitchen_pot(rng: np.random.Generator) -> ObjectModel:
         lid += [box((0.03, 0.04, 0.05), (0, sy, tl + 0.025), name="handle", rgba=hr) for sy in (-0.08, 0.08)]
         lid.append(box((0.05, 0.22, 0.03), (0, 0, tl + 0.065), name="handle", rgba=hr))
     a.part(body, lid, semantic="lid", joint_type="prismatic", xyz=(0.0, 0.0, H + GAP), axis=(0.0, 0.0, 1.0), upper=u(rng, 0.2, 0.35))
-    return a.build({"radius": r, "height": H, "kind": kind})
+    return a.build({"family": family, "radius": r, "height": H})
 
 
-@register_generator("Kettle")
-def kettle(rng: np.random.Generator) -> ObjectModel:
-    r, H = u(rng, 0.25, 0.35), u(rng, 0.6, 0.9)
+@register_generator("Kettle", ("electric", "stovetop", "tall_electric"))
+def kettle(rng: np.random.Generator, family: str) -> ObjectModel:
+    """An electric jug kettle on a base plate, a stovetop kettle with a spout, or a tall, narrow
+    electric one."""
+    r, H = (u(rng, 0.2, 0.24), u(rng, 0.85, 1.0)) if family == "tall_electric" else (u(rng, 0.26, 0.35), u(rng, 0.6, 0.8))
     rgba = color(rng, choice(rng, ["metal", "appliance", "bright", "dark"]))
-    electric = bool(rng.random() < 0.6)
+    electric = family != "stovetop"
     a = Assembly("Kettle")
     z0 = 0.06 if electric else 0.0
     shapes = [cylinder(r, H, (0, 0, z0 + H / 2), name="body", rgba=rgba)]
@@ -175,23 +196,24 @@ def kettle(rng: np.random.Generator) -> ObjectModel:
     shapes.append(box((0.06, 0.07, H * 0.7), (r + 0.14, 0, z0 + H * 0.5), name="kettle_handle", rgba=hcol))
     for zf in (0.2, 0.8):
         shapes.append(box((0.16, 0.06, 0.06), (r + 0.06, 0, z0 + H * zf), name="kettle_handle", rgba=hcol))
-    if rng.random() < 0.7:  # spout toward the front-left
+    if family == "stovetop":  # spout toward the front-left
         shapes.append(Shape("cylinder", (0.05, 0.35, 0.0), (-r - 0.06, 0.0, z0 + H * 0.6), (0.0, -0.7, 0.0), "spout", rgba))
     body = a.body(shapes)
     lr = r * u(rng, 0.6, 0.85)
     lid_rgba = rgba if rng.random() < 0.6 else hcol
     lid_on_top(a, body, x0=-lr, x1=lr, W=2 * lr, z=z0 + H, t=u(rng, 0.03, 0.05), rgba=lid_rgba, upper=u(rng, 1.2, 1.7),
                shape="cylinder", handle=choice(rng, ["tab", "tab", "none"]), handle_rgba=hcol)
-    return a.build({"radius": r, "height": H, "electric": electric, "lid_radius": lr})
+    return a.build({"family": family, "radius": r, "height": H, "lid_radius": lr})
 
 
-@register_generator("Dispenser")
-def dispenser(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Dispenser", ("round_pump", "square_pump", "flip_lid"))
+def dispenser(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A round or a square pump bottle, or a bottle with a flip-top lid."""
     r, H = u(rng, 0.2, 0.3), u(rng, 0.7, 1.0)
-    square = bool(rng.random() < 0.4)
+    square = family == "square_pump"
     rgba = color(rng, choice(rng, ["bright", "plastic", "appliance"]))
     pump_rgba = color(rng, choice(rng, ["dark", "plastic", "metal"]))
-    kind = choice(rng, ["pump", "pump", "pump", "flip_lid"])
+    kind = "flip_lid" if family == "flip_lid" else "pump"
     a = Assembly("Dispenser")
     shapes = [box((2 * r, 2 * r, H), (0, 0, H / 2), name="body", rgba=rgba)] if square else [cylinder(r, H, (0, 0, H / 2), name="body", rgba=rgba)]
     rn = u(rng, 0.06, 0.09)
@@ -211,16 +233,18 @@ def dispenser(rng: np.random.Generator) -> ObjectModel:
     else:
         lid_on_top(a, body, x0=-rn - 0.03, x1=rn + 0.03, W=2 * rn + 0.06, z=H + hn, t=u(rng, 0.04, 0.06), rgba=pump_rgba,
                    upper=u(rng, 1.6, 2.2), shape="cylinder", handle="tab")
-    return a.build({"radius": r, "height": H, "square": square, "kind": kind})
+    return a.build({"family": family, "radius": r, "height": H})
 
 
-@register_generator("Faucet")
-def faucet(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Faucet", ("single_lever", "single_lever_swivel", "two_handles"))
+def faucet(rng: np.random.Generator, family: str) -> ObjectModel:
+    """A single-lever mixer with a fixed or a swivelling spout, or a two-handle faucet (its spout
+    swivels or not)."""
     rgba = color(rng, "metal", 0.02)
-    kind = choice(rng, ["single_lever", "single_lever", "two_handles"])
+    kind = "two_handles" if family == "two_handles" else "single_lever"
     cr, ch = u(rng, 0.06, 0.1), u(rng, 0.55, 0.85)
     sl, zs = u(rng, 0.45, 0.7), ch * u(rng, 0.55, 0.75)
-    swivel = bool(rng.random() < 0.5)
+    swivel = {"single_lever": False, "single_lever_swivel": True}.get(family, bool(rng.random() < 0.5))
     a = Assembly("Faucet")
     shapes = [
         box((0.35, 0.3 if kind == "single_lever" else 0.9, 0.04), (0.05, 0, 0.02), name="deck_plate", rgba=contrast(rgba, 0.1)),
@@ -256,13 +280,15 @@ def faucet(rng: np.random.Generator) -> ObjectModel:
             ]
             # the handles turn about their vertical stems (no gravity load)
             a.part(body, handle, semantic="lever", joint_type="revolute", xyz=(0.05, sy * hy, 0.04 + GAP), axis=(0.0, 0.0, sy), upper=u(rng, 1.2, 1.6), position=lab)
-    return a.build({"kind": kind, "column_radius": cr, "column_height": ch, "spout_length": sl, "swivel": swivel})
+    return a.build({"family": family, "column_radius": cr, "column_height": ch, "spout_length": sl, "swivel": swivel})
 
 
-@register_generator("Suitcase")
-def suitcase(rng: np.random.Generator) -> ObjectModel:
+@register_generator("Suitcase", ("upright", "flat", "briefcase"))
+def suitcase(rng: np.random.Generator, family: str) -> ObjectModel:
+    """An upright trolley case with a telescoping handle, a suitcase lying flat (its lid opens),
+    or a thin briefcase lying flat."""
     rgba = color(rng, choice(rng, ["dark", "bright", "metal", "plastic"]))
-    kind = choice(rng, ["upright", "upright", "flat"])
+    kind = "upright" if family == "upright" else "flat"
     a = Assembly("Suitcase")
     if kind == "upright":
         W, D, H = u(rng, 0.6, 0.85), u(rng, 0.3, 0.45), u(rng, 0.9, 1.25)
@@ -281,12 +307,15 @@ def suitcase(rng: np.random.Generator) -> ObjectModel:
         th.append(box((0.06, sep + 0.06, 0.05), (0, 0, 0.065), name="handle", rgba=grip_rgba))
         # the telescoping handle rests retracted (lower limit) and pulls up
         a.part(body, th, semantic="handle", joint_type="prismatic", xyz=(D / 2 - 0.06, 0.0, 2 * wr + H + GAP), axis=(0.0, 0.0, 1.0), upper=round(rl * u(rng, 0.6, 0.85), 4))
-        params = {"kind": kind, "width": W, "depth": D, "height": H}
+        params = {"family": family, "width": W, "depth": D, "height": H}
     else:
-        W, D, Hb, Hl = u(rng, 0.9, 1.2), u(rng, 0.6, 0.8), u(rng, 0.14, 0.22), u(rng, 0.1, 0.16)
+        if family == "briefcase":
+            W, D, Hb, Hl = u(rng, 0.85, 1.0), u(rng, 0.5, 0.6), u(rng, 0.07, 0.1), u(rng, 0.05, 0.07)
+        else:
+            W, D, Hb, Hl = u(rng, 0.9, 1.2), u(rng, 0.62, 0.8), u(rng, 0.15, 0.22), u(rng, 0.1, 0.16)
         body = a.body([box((D, W, Hb), (0, 0, Hb / 2), name="body", rgba=rgba)])
         lid = [box((D, W, Hl), (-D / 2, 0, Hl / 2), name="lid", rgba=rgba)]
         lid += front_handle("bar", (-D, 0, Hl / 2), along="y", length=0.3, rgba=contrast(rgba, 0.3), size=0.03)
         a.part(body, lid, semantic="lid", joint_type="revolute", xyz=(D / 2, 0.0, Hb + GAP), axis=(0.0, 1.0, 0.0), upper=u(rng, 1.6, 2.0))
-        params = {"kind": kind, "width": W, "depth": D, "base_height": Hb, "lid_height": Hl}
+        params = {"family": family, "width": W, "depth": D, "base_height": Hb, "lid_height": Hl}
     return a.build(params)
