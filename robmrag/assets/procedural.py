@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-
-from dataclasses import replace
 
 from robmrag.assets.categories import get_category
 from robmrag.assets.generators import FAMILIES, GENERATORS, ObjectModel, finalize
