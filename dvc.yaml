@@ -61,12 +61,14 @@ stages:
     deps:
       - notebooks/30_kb.py
       - data/assets
+      - data/testset
       - robmrag/kb
       - robmrag/stages/kb.py
       - robmrag/stages/testset.py
       - robmrag/sim
       - robmrag/assets
       - robmrag/encoders
+      - robmrag/retrieval
       - robmrag/parallel.py
       - robmrag/runlog.py
       - robmrag/progress.py
@@ -81,13 +83,18 @@ stages:
       - rollout
       - encoders
       - kb
+      - retrieval
     outs:
       - data/kb:
           persist: true
       - reports/figures/kb_browser.png:
           cache: false
+      - reports/figures/split.png:
+          cache: false
     metrics:
       - reports/metrics/kb.json:
+          cache: false
+      - reports/metrics/split.json:
           cache: false
 
   pretrain:

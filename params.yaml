@@ -113,6 +113,7 @@ kb:
   feature_size: 336
   feature_batch: 16
   browser_per_source: 6
+  twin_threshold: 0.1
 
 # Hierarchical multimodal retrieval: BM25 over sim object names -> dense text (MiniLM) -> cross-source
 # below tau_den; visual top-n; Instance Matching Distance (tau_imd in this project's units, mean NN

@@ -16,8 +16,10 @@
 # frame, 6D pull in the camera frame, depth, mask, camera, replayable episode). The robotic and
 # Internet sources are, unless real cases are imported (`kb.external_dir`), embedded STAND-INS:
 # 2D-only records of new instances in another style, with an arrow sketch on the contact frame.
-# The encoder features retrieval needs are stored, and a leakage check (no test instance, by key
-# or by content) ends the stage.
+# The encoder features retrieval needs are stored; a leakage check (no test instance, by key or by
+# content), a split report (each test instance's nearest KB instance by shape parameters and by the
+# retrieval's own IMD) and a twin check (no test instance closer to a KB instance than
+# `kb.twin_threshold`) end the stage.
 
 # %% tags=["parameters"]
 base: dict = {}  # help: params.yaml 'base' section (injected by robmrag.nb)
@@ -28,6 +30,7 @@ episodes: dict = {}  # help: params.yaml 'episodes' section
 rollout: dict = {}  # help: params.yaml 'rollout' section
 encoders: dict = {}  # help: params.yaml 'encoders' section
 kb: dict = {}  # help: params.yaml 'kb' section
+retrieval: dict = {}  # help: params.yaml 'retrieval' section (the split report's retrieval)
 params_file: str = "params.yaml"  # help: the file the sections came from
 
 # %%
@@ -37,7 +40,7 @@ from robmrag import config
 from robmrag.stages import run_kb
 
 P = config.from_sections(base=base, assets=assets, scene=scene, camera=camera, episodes=episodes,
-                         rollout=rollout, encoders=encoders, kb=kb)
+                         rollout=rollout, encoders=encoders, kb=kb, retrieval=retrieval)
 result = run_kb(P)
 result.kb
 
@@ -58,3 +61,15 @@ result.summary
 
 # %%
 display(Image(filename=str(result.figure_path)))
+
+# %% [markdown]
+# ## Split report: each test instance's distance to the KB (parameters and retrieval IMD)
+
+# %%
+import pandas as pd  # noqa: E402
+
+split = pd.read_json("reports/metrics/split.json", typ="series")
+pd.DataFrame(split["per_category"]).set_index("category")
+
+# %%
+display(Image(filename="reports/figures/split.png"))

@@ -161,7 +161,7 @@ SIM_SECTIONS = ["scene", "camera", "episodes", "rollout"]
 STAGE_SECTIONS: dict[str, list[str]] = {
     "assets": ["base", "assets", *SIM_SECTIONS],
     "testset": ["base", "assets", *SIM_SECTIONS, "testset"],
-    "kb": ["base", "assets", *SIM_SECTIONS, "encoders", "kb"],
+    "kb": ["base", "assets", *SIM_SECTIONS, "encoders", "kb", "retrieval"],
     "pretrain": ["base", "generator", "pretrain"],
     "finetune": ["base", "retrieval", "generator", "finetune"],
     "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",

@@ -78,6 +78,11 @@ class KBConfig:
             dense map has the same grid as a 336x336 observation's.
         feature_batch: Images per encoder call while computing features.
         browser_per_source: Records per source shown in the KB browser figure.
+        twin_threshold: The kb stage fails when a test instance has a KB instance of its category
+            closer than this by shape-parameter distance (:mod:`robmrag.assets.similarity`: the
+            mean over parameters of their normalised difference; 0.1 means every parameter
+            within a tenth of its range on average and the same structure): a near-twin, not
+            only a byte-identical one.
     """
 
     sim_records_per_category: int = 12
@@ -97,8 +102,12 @@ class KBConfig:
     feature_size: int = 336
     feature_batch: int = 16
     browser_per_source: int = 6
+    twin_threshold: float = 0.1
 
     def __post_init__(self) -> None:
+        t = self.twin_threshold
+        if isinstance(t, bool) or not isinstance(t, int | float) or not 0.0 <= t < 1.0:
+            raise ConfigError("kb.twin_threshold", "a number in [0, 1)", got=t)
         _int_at_least("kb.sim_records_per_category", self.sim_records_per_category, 1)
         _int_at_least("kb.max_candidates_per_record", self.max_candidates_per_record, 1)
         _int_at_least("kb.standin_records_per_category", self.standin_records_per_category, 0)

@@ -7,8 +7,10 @@ which is which; they are never averaged together.
 
 ASR is in percent. Averages come two ways (see :mod:`robmrag.evaluate.metrics`):
 ``category-averaged`` (the mean of per-category rates, the paper's AVG column) and
-``sample-weighted`` (all episodes of the split pooled, the released scripts' mean), each with a
-stratified bootstrap 95% interval.
+``sample-weighted`` (all episodes of the split pooled, the released scripts' mean), each with an
+instance-clustered bootstrap 95% interval. Every ablation row and sweep point is also given as a
+paired difference against the full method on the episodes both ran
+(:func:`robmrag.evaluate.metrics.paired_difference`: interval, McNemar p, detectable effect).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from robmrag.assets.categories import category_names, get_category
 from robmrag.evaluate.ablate_config import BACKBONES, COMPONENTS, parse_item
 from robmrag.evaluate.metrics import (
     NOT_EXECUTED,
+    paired_difference,
     per_category,
     pooled,
     success_column,
@@ -265,6 +268,27 @@ def _seen_unseen(rows: pd.DataFrame, delta: float, strict: bool, n_boot: int, se
     return out
 
 
+def _paired_cells(run: AblationRun | None, ref: AblationRun | None, delta: float, strict: bool,
+                  n_boot: int, seed: int) -> dict[str, Any]:
+    """Paired-difference cells of ``run`` against ``ref`` (the full method): per split
+    ``Δ <split> (pp)`` with its interval, then over both splits the McNemar p and the MDE."""
+    cols = {"Δ seen (pp)": math.nan, "Δ seen 95% CI": "—", "Δ unseen (pp)": math.nan,
+            "Δ unseen 95% CI": "—", "McNemar p": math.nan, "MDE (pp)": math.nan,
+            "pairs": math.nan}
+    if run is None or ref is None or not len(run.rows) or not len(ref.rows):
+        return cols
+    if run.item == ref.item:
+        return {**cols, "Δ seen 95% CI": "(reference)", "Δ unseen 95% CI": "(reference)"}
+    for split in ("seen", "unseen"):
+        d = paired_difference(run.rows, ref.rows, delta, strict, n_boot, seed, split)
+        if d["n_pairs"]:
+            cols[f"Δ {split} (pp)"] = d["diff"]
+            cols[f"Δ {split} 95% CI"] = f"[{d['lo']:+.1f}, {d['hi']:+.1f}]"
+    d = paired_difference(run.rows, ref.rows, delta, strict, n_boot, seed)
+    cols.update({"McNemar p": d["mcnemar_p"], "MDE (pp)": d["mde"], "pairs": d["n_pairs"]})
+    return cols
+
+
 def _generator_label(run: AblationRun) -> str:
     b = short_backends(run.rows)
     g = b.get("generator") or (run.summary.get("generator") or "—")
@@ -281,6 +305,7 @@ def table2(runs: Sequence[AblationRun], paper: dict, delta: float, strict: bool 
     ``episodes/category``, ``generator``, ``setting``, ``note``.
     """
     by_item = {r.item: r for r in runs}
+    ref = by_item.get("components-full")
     p2 = paper.get("table2") or {}
     recs: list[dict[str, Any]] = []
     blocks = (("components", "Main component ablation (zero-shot)", COMPONENTS),
@@ -303,7 +328,9 @@ def table2(runs: Sequence[AblationRun], paper: dict, delta: float, strict: bool 
             if ok and run.summary.get("incomplete"):
                 note = f"INCOMPLETE: {run.summary['incomplete']}"
             recs.append({"block": block, "row": label, "source": MEASURED, "item": run.item,
-                         **nums, "episodes/category": run.summary.get("episodes_per_category"),
+                         **nums, **_paired_cells(run if ok else None, ref, delta, strict,
+                                                 n_boot, seed),
+                         "episodes/category": run.summary.get("episodes_per_category"),
                          "generator": _generator_label(run) if ok else "—",
                          "setting": run.summary.get("setting", "—"),
                          "note": f"skipped: {note}" if not ok else note})
@@ -317,6 +344,7 @@ def table2(runs: Sequence[AblationRun], paper: dict, delta: float, strict: bool 
             gen = "(the row)"
         for label, v in prow:
             recs.append({"block": block, "row": label, "source": PAPER, "item": "—",
+                         **_paired_cells(None, None, delta, strict, n_boot, seed),
                          **{**empty, "seen ASR % (cat-avg)": float(v["seen"]),
                             "unseen ASR % (cat-avg)": float(v["unseen"]),
                             "seen 95% CI": "—", "unseen 95% CI": "—",
@@ -325,9 +353,14 @@ def table2(runs: Sequence[AblationRun], paper: dict, delta: float, strict: bool 
                          "note": ""})
     cols = ["block", "row", "source", "item", "seen ASR % (cat-avg)", "seen 95% CI",
             "seen ASR % (sample-weighted)", "unseen ASR % (cat-avg)", "unseen 95% CI",
-            "unseen ASR % (sample-weighted)", "n seen", "n unseen", "episodes/category",
-            "generator", "setting", "note"]
+            "unseen ASR % (sample-weighted)", "n seen", "n unseen", *PAIRED_COLUMNS,
+            "episodes/category", "generator", "setting", "note"]
     return pd.DataFrame(recs, columns=cols)
+
+
+#: The paired-difference columns of Table 2 and the sweeps (against the full method).
+PAIRED_COLUMNS = ("Δ seen (pp)", "Δ seen 95% CI", "Δ unseen (pp)", "Δ unseen 95% CI",
+                  "McNemar p", "MDE (pp)", "pairs")
 
 
 def format_table2(t2: pd.DataFrame) -> pd.DataFrame:
@@ -344,6 +377,13 @@ def format_table2(t2: pd.DataFrame) -> pd.DataFrame:
         out[f"test {s}: sample-weighted"] = f[f"{s} ASR % (sample-weighted)"]
     out["n seen / unseen"] = [f"{a} / {b}" for a, b in zip(f["n seen"], f["n unseen"],
                                                            strict=True)]
+    for s in ("seen", "unseen"):
+        out[f"Δ {s} vs full (pp) [95% CI]"] = [
+            c if v == "—" else f"{v} {c}"
+            for v, c in zip(f[f"Δ {s} (pp)"], t2[f"Δ {s} 95% CI"], strict=True)]
+    out["McNemar p"] = [p if p == "—" else f"{float(p):.3f}" for p in
+                        t2["McNemar p"].map(lambda x: "—" if x != x else x)]
+    out["MDE (pp)"] = f["MDE (pp)"]
     for c in ("generator", "setting", "note"):
         out[c] = f[c]
     return out
@@ -355,15 +395,36 @@ def sweep_table(runs: Sequence[AblationRun], delta: float, strict: bool = True,
     """The top-n and K sweeps (seen split): one row per item that ran.
 
     Columns: ``group`` (``top_n`` / ``k``), ``value``, ``n``, ``successes``, ``ASR %``
-    (sample-weighted) with its Wilson 95% ``lo`` / ``hi``, ``ASR % (cat-avg)`` with its bootstrap
-    95% ``ca_lo`` / ``ca_hi``, ``n categories``, ``s/episode`` (mean wall time of an episode).
+    (sample-weighted) with its Wilson 95% ``lo`` / ``hi``, ``ASR % (cat-avg)`` with its clustered
+    bootstrap 95% ``ca_lo`` / ``ca_hi``, ``n categories``; the paired difference against the sweep
+    point of the full method's value (``components-full``'s ``top_n`` / ``k``, on the same
+    episodes): ``Δ vs default (pp)`` with ``Δ lo`` / ``Δ hi``, ``McNemar p``, ``MDE (pp)``,
+    ``reference``; ``s/episode`` (mean wall time of an episode).
     """
     col = success_column(delta)
     recs: list[dict[str, Any]] = []
+    by_item = {r.item: r for r in runs}
+    full = by_item.get("components-full")
+    refs: dict[str, AblationRun] = {}
+    for group in ("top_n", "k"):
+        default = full.summary.get(group) if full is not None else None
+        for r in runs:
+            if r.summary.get("group") == group and default is not None and \
+                    int(r.summary.get("value", -1)) == int(default) and len(r.rows):
+                refs[group] = r
     for run in runs:
         group = run.summary.get("group")
         if group not in ("top_n", "k") or len(run.rows) == 0:
             continue
+        ref = refs.get(group)
+        if ref is None:
+            pd_ = {"diff": math.nan, "lo": math.nan, "hi": math.nan, "mcnemar_p": math.nan,
+                   "mde": math.nan, "n_pairs": 0}
+        elif ref.item == run.item:
+            pd_ = {"diff": 0.0, "lo": 0.0, "hi": 0.0, "mcnemar_p": math.nan, "mde": math.nan,
+                   "n_pairs": len(run.rows)}
+        else:
+            pd_ = paired_difference(run.rows, ref.rows, delta, strict, n_boot, seed)
         rows = _executed(run.rows, strict)
         k, n = int(rows[col].sum()), int(len(rows))
         lo, hi = wilson_interval(k, n)
@@ -372,10 +433,14 @@ def sweep_table(runs: Sequence[AblationRun], delta: float, strict: bool = True,
                      "ASR %": _pct(k / n) if n else math.nan, "lo": _pct(lo), "hi": _pct(hi),
                      "ASR % (cat-avg)": av["category_averaged"], "ca_lo": av["ca_lo"],
                      "ca_hi": av["ca_hi"], "n categories": av["n_categories"],
+                     "Δ vs default (pp)": pd_["diff"], "Δ lo": pd_["lo"], "Δ hi": pd_["hi"],
+                     "McNemar p": pd_["mcnemar_p"], "MDE (pp)": pd_["mde"],
+                     "reference": ref.item if ref is not None else "—",
                      "s/episode": float(run.rows.wall_s.mean()) if "wall_s" in run.rows else
                      math.nan})
     cols = ["group", "value", "n", "successes", "ASR %", "lo", "hi", "ASR % (cat-avg)", "ca_lo",
-            "ca_hi", "n categories", "s/episode"]
+            "ca_hi", "n categories", "Δ vs default (pp)", "Δ lo", "Δ hi", "McNemar p",
+            "MDE (pp)", "reference", "s/episode"]
     df = pd.DataFrame(recs, columns=cols)
     return df.sort_values(["group", "value"], ascending=[False, True]).reset_index(drop=True)
 
@@ -403,7 +468,7 @@ def reference_sources(rows: pd.DataFrame) -> dict[str, int]:
 # ----------------------------------------------------------------------------------- rendering
 #: Columns shown as integers.
 INT_COLUMNS = frozenset({"n", "successes", "n categories", "n episodes", "n seen", "n unseen",
-                         "episodes/category", "value"})
+                         "episodes/category", "value", "pairs"})
 
 
 def _fmt(df: pd.DataFrame, digits: int = 1) -> pd.DataFrame:

@@ -165,6 +165,7 @@ def _run_trial(t: Trial) -> dict:
             episode = dataclasses.replace(acc.episode, instruction=text)
             row["episode"] = episode.to_dict()
             row["rgb"] = obs.rgb
+            row["mask"] = (obs.object_mask * 255).astype(np.uint8)
     except Exception as e:  # noqa: BLE001 -- a trial that crashes is logged, not lost
         row.update(accepted=False, failure="crash", error=f"{type(e).__name__}: {e}")
     return row
@@ -227,9 +228,11 @@ def run_testset(P: Params) -> TestsetResult:
                 tasks, label=f"testset trials (round of {len(tasks)})", unit="trial",
                 summarize=lambda rs: f"accepted {sum(r['accepted'] for r in rs)}/{len(rs)}",
             ):
-                rgb = row.pop("rgb", None)
+                rgb, mask = row.pop("rgb", None), row.pop("mask", None)
                 if rgb is not None:
-                    Image.fromarray(rgb).save(out / "images" / image_name(row["episode"]["episode_id"]))
+                    eid = row["episode"]["episode_id"]
+                    Image.fromarray(rgb).save(out / "images" / image_name(eid))
+                    Image.fromarray(mask).save(out / "images" / mask_name(eid))
                 log.write(json.dumps(row, default=json_default) + "\n")
                 log.flush()
                 done[(row["category"], row["trial"])] = row
@@ -239,6 +242,11 @@ def run_testset(P: Params) -> TestsetResult:
 def image_name(episode_id: str) -> str:
     """The observation PNG's file name of an episode."""
     return episode_id.replace("/", "__") + ".png"
+
+
+def mask_name(episode_id: str) -> str:
+    """The instance-mask PNG's file name of an episode (what a method is shown beside the RGB)."""
+    return episode_id.replace("/", "__") + "__mask.png"
 
 
 

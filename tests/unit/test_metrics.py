@@ -90,3 +90,53 @@ def test_timing_summary_takes_medians_of_steps_and_parts() -> None:
     assert t["refine_parts_ms"] == {"render": 20.0}
     assert t["episode_wall_s"] == 2.0
     assert "generate_ms" not in t
+
+
+def _instances(rates: dict[str, list[float]], per_instance: int = 6) -> pd.DataFrame:
+    recs = []
+    for cat, rs in rates.items():
+        for i, r in enumerate(rs):
+            k = int(round(r * per_instance))
+            for e in range(per_instance):
+                recs.append({"episode_id": f"{cat}/i{i}/{e:02d}", "category": cat,
+                             "instance_id": f"i{i}", "failure": None if e < k else "no_motion",
+                             "success@0.01": e < k})
+    return pd.DataFrame(recs)
+
+
+def test_intervals_are_clustered_by_instance():
+    """Instances that differ widen the interval: the episodes of one instance are not
+    independent. An episode-level bootstrap of the same rows is narrower."""
+    from robmrag.evaluate.metrics import cluster_bootstrap
+
+    rows = _instances({"Safe": [1.0, 0.0, 1.0, 0.0], "Door": [1.0, 0.0, 1.0, 0.0]})
+    p = pooled(rows, 0.01, n_boot=400)["seen"]
+    assert p["n_instances"] == 8 and p["sample_weighted"] == 0.5
+    flat = rows.assign(instance_id=rows.episode_id)  # every episode its own cluster
+    q = pooled(flat, 0.01, n_boot=400)["seen"]
+    assert (p["sw_hi"] - p["sw_lo"]) > 1.5 * (q["sw_hi"] - q["sw_lo"])
+    # identical instances: the clustered interval is as narrow as the data allow
+    same = _instances({"Safe": [0.5, 0.5, 0.5, 0.5]})
+    sw, _ = cluster_bootstrap([[v for v in [same["success@0.01"].to_numpy(float)[i * 6:(i + 1) * 6]
+                                           for i in range(4)]]], 300)
+    assert 0.2 < sw.mean() < 0.8
+
+
+def test_paired_difference_and_mcnemar():
+    from robmrag.evaluate.metrics import mcnemar_p, paired_difference
+
+    ref = _instances({"Safe": [0.5, 0.5, 0.5, 0.5], "Door": [0.5, 0.5, 0.5, 0.5]})
+    same = paired_difference(ref, ref, 0.01, n_boot=200)
+    assert same["n_pairs"] == 48 and same["diff"] == 0 and same["lo"] == same["hi"] == 0
+    assert same["mcnemar_p"] == 1.0 and same["better"] == same["worse"] == 0
+    # a method that also opens every failed episode of two instances
+    better = ref.copy()
+    gain = better.instance_id.isin(["i0", "i1"]) & (better.category == "Safe")
+    better.loc[gain, "success@0.01"] = True
+    d = paired_difference(better, ref, 0.01, n_boot=500)
+    assert d["better"] == 6 and d["worse"] == 0
+    assert d["diff"] == pytest.approx(100 * 6 / 48) and d["lo"] <= d["diff"] <= d["hi"]
+    assert d["mcnemar_p"] == pytest.approx(2 * 0.5**6) and d["mde"] > 0
+    # only the shared episodes are compared
+    assert paired_difference(better.iloc[:10], ref, 0.01, n_boot=50)["n_pairs"] == 10
+    assert mcnemar_p(0, 0) == 1.0 and mcnemar_p(10, 10) == 1.0
