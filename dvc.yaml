@@ -214,6 +214,8 @@ stages:
         - data/kb
         - data/pretrain
         - data/finetune
+        - data/evaluate/zero_shot
+        - data/evaluate/all
         - robmrag/evaluate
         - robmrag/stages/ablate.py
         - robmrag/retrieval

@@ -16,7 +16,7 @@
 # instance (visual cosine then Instance Matching Distance on the stored features; refinement
 # skipped) with its pose drawn, its completion frame and its values; the target is the record's
 # own contact and gripper directions. Only the LoRA adapters and a new pose head train, from
-# the pretrained checkpoint; they are saved to `data/finetune/adapter` for the All and Local
+# the pretrained checkpoint; they are saved to `data/finetune/seed<s>/adapter` (one per training seed) for the All and Local
 # settings.
 
 # %% tags=["parameters"]

@@ -1,8 +1,9 @@
 # RobMRAG benchmark parameters. The 'tiny' profile: the smoke test's whole-pipeline run;
 # profiles/ holds the others. Field docs: robmrag/config.py and robmrag/sim/config.py.
 
-# Shared by every stage.
-base: {profile: tiny, seed: 0, workers: 1, data_dir: data, backend: process, ray_address: null}
+# Shared by every stage. Every trained setting runs once per training seed (base.train_seeds).
+base: {profile: tiny, seed: 0, workers: 1, data_dir: data, backend: process, ray_address: null,
+  train_seeds: [0, 1], train_threads: 2}
 
 # Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder. split: disjoint holds
 # whole structural families of a seen category out of training (robmrag/assets/library.py).
@@ -200,7 +201,6 @@ pretrain:
   warmup_steps: 0
   weight_decay: 0.0
   max_grad_norm: 1.0
-  seed: 0
   log_every: 1
 
 # LoRA fine-tuning, L = L_MLM + lambda1 L_point + lambda2 L_dir, on one sample per train sim record
@@ -224,7 +224,6 @@ finetune:
   n_masked: 3
   template_weight: 1.0
   pose_head_hidden: 256
-  seed: 0
   log_every: 1
   references_per_target: 1
   same_instance_fallback: true

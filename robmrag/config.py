@@ -37,6 +37,12 @@ class BaseConfig:
             (:mod:`robmrag.parallel`).
         ray_address: The Ray cluster to join (``auto``, ``ray://host:10001``), or ``null`` for a
             local Ray instance started per pool; read only with ``backend: ray``.
+        train_seeds: Every trained setting (pretraining, LoRA fine-tuning and what evaluates
+            them) runs once per seed; reports give the mean and the spread over the seeds
+            (:mod:`robmrag.generate.checkpoints`). At least 3 for a reported number.
+        train_threads: Torch threads of training. Training is deterministic for a given seed and
+            thread count (deterministic algorithms, seeded data order); another count, machine
+            or a GPU may change the bits, hence the seeds.
     """
 
     profile: str = "small"
@@ -45,10 +51,20 @@ class BaseConfig:
     data_dir: str = "data"
     backend: str = "process"
     ray_address: str | None = None
+    train_seeds: tuple[int, ...] = (0, 1, 2)
+    train_threads: int = 2
 
     def __post_init__(self) -> None:
         if self.workers < 1:
             raise ConfigError("base.workers", "an integer >= 1", got=self.workers)
+        seeds = self.train_seeds
+        if (not seeds or len(set(seeds)) != len(seeds)
+                or any(isinstance(x, bool) or not isinstance(x, int) or x < 0 for x in seeds)):
+            raise ConfigError("base.train_seeds", "a non-empty list of distinct integers >= 0",
+                              got=seeds)
+        if isinstance(self.train_threads, bool) or not isinstance(self.train_threads, int) \
+                or self.train_threads < 1:
+            raise ConfigError("base.train_threads", "an integer >= 1", got=self.train_threads)
         if self.backend not in ("process", "ray"):
             raise ConfigError("base.backend", "one of process, ray", got=self.backend)
 

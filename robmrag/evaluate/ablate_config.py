@@ -10,7 +10,7 @@ Every ablation cell is one ``items`` entry ``<group>-<value>`` and one DVC stage
   pose refinement, ``refine.k``);
 - ``backbones-<b>`` (Table 2 bottom block), ``b`` in :data:`BACKBONES`: ``transfer`` (the
   training-free transfer generator), ``mllm`` (the embedded MLLM after pre-training only,
-  ``data/pretrain/model``), ``mllm_lora`` (the same + the LoRA adapter, ``data/finetune/adapter``),
+  ``data/pretrain/seed<s>/model``), ``mllm_lora`` (the same + the LoRA adapter, ``data/finetune/seed<s>/adapter``),
   ``qwen2vl`` (a local Qwen2-VL checkpoint, ``qwen2vl_checkpoint``; skipped with a recorded reason
   when none is given);
 - ``top_n-<n>`` and ``k-<K>``: the sweeps of the paper's figure, on the SEEN test split.

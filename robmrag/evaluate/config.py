@@ -19,7 +19,7 @@ class EvaluateConfig:
             transfer generator, the honest embedded zero-shot method) or ``mllm`` (the MLLM
             after its generic pre-training only: never trained on poses).
         checkpoint: A local Qwen2-VL-class checkpoint for the ``mllm`` generator; ``null`` uses the
-            embedded model that the ``pretrain`` stage writes (``data/pretrain/model``).
+            embedded model that the ``pretrain`` stage writes (``data/pretrain/seed<s>/model``).
         n_boot: Bootstrap resamples of the pooled intervals.
         workers: Worker processes (``null``: ``base.workers``).
     """

@@ -70,12 +70,12 @@ class GeneratorConfig:
             the embedded small model (:func:`robmrag.generate.embedded.build_embedded`). Never
             downloaded: a missing folder is an error saying what to put there. ``None`` (the
             pipeline's default): the embedded model that the ``pretrain`` stage builds and
-            writes to ``<data_dir>/pretrain/model``; a path makes the ``pretrain`` stage skip
+            writes to ``<data_dir>/pretrain/seed<s>/model`` per training seed; a path makes the ``pretrain`` stage skip
             (a real checkpoint is already pretrained) and ``finetune`` / ``evaluate`` use it.
             :class:`~robmrag.generate.mllm.MLLMGenerator` needs a path (or a loaded bundle).
         adapter: Folder of a LoRA adapter (+ ``pose_head.pt``) written by
             :func:`robmrag.generate.train.save_finetuned`, or ``None`` for the base model (in
-            the pipeline: ``None`` = the ``finetune`` stage's ``<data_dir>/finetune/adapter``
+            the pipeline: ``None`` = the ``finetune`` stage's ``<data_dir>/finetune/seed<s>/adapter``
             for the All / Local settings).
         max_new_tokens: Most tokens generated per answer (the released code: 256).
         batch_size: Inputs generated together (left-padded).

@@ -432,7 +432,7 @@ class MLLMGenerator:
             if self.cfg.checkpoint is None:
                 raise CheckpointError(
                     "generator.checkpoint is null (the pipeline's embedded model): give the "
-                    "checkpoint folder, e.g. data/pretrain/model written by the pretrain stage, "
+                    "checkpoint folder, e.g. data/pretrain/seed0/model written by the pretrain stage, "
                     "or pass a loaded bundle")
             bundle = load_mllm(self.cfg.checkpoint, self.cfg.adapter, self.cfg.device,
                                self.cfg.dtype, self.cfg.attn_implementation)

@@ -41,11 +41,12 @@ Datasets are plain lists of :class:`QAExample` (pretraining) or :class:`PoseExam
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import resource
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -447,6 +448,24 @@ def write_log_csv(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
 # ---------------------------------------------------------------------------------------------
 # Stage 1: generic pretraining
 # ---------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def deterministic_training(seed: int, threads: int) -> Iterator[None]:
+    """Train reproducibly: deterministic torch algorithms, ``threads`` torch threads and the
+    global torch generator seeded with ``seed`` (dropout, initialisation); everything restored
+    afterwards. Data order comes from the configs' own seeded generators."""
+    prev_threads = torch.get_num_threads()
+    prev_det = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(int(threads))
+    torch.use_deterministic_algorithms(True)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seed))
+            yield
+    finally:
+        torch.use_deterministic_algorithms(prev_det)
+        torch.set_num_threads(prev_threads)
 
 
 #: Called after every optimiser step with the step index and that step's log row.

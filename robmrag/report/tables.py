@@ -93,9 +93,11 @@ class AblationRun:
 
 def load_ablation(folder: str | Path, item: str) -> AblationRun:
     """Read ``<folder>/summary.json`` and ``<folder>/rows.jsonl`` (missing: a 'not run' run)."""
+    from robmrag.stages.ablate import load_item_rows
+
     f = Path(folder)
     sp = f / "summary.json"
-    rows = read_rows(f / "rows.jsonl")
+    rows = load_item_rows(f)
     if sp.exists():
         summary = json.loads(sp.read_text())
     else:
@@ -138,6 +140,19 @@ def _row_label(setting: str) -> str:
     return f"Ours ({SETTING_LABELS.get(setting, setting)})"
 
 
+def seed_parts(rows: pd.DataFrame) -> list[tuple[int | None, pd.DataFrame]]:
+    """A setting's rows split by training seed (``train_seed``); ``[(None, rows)]`` when the
+    rows come from one untrained run."""
+    if len(rows) and "train_seed" in rows and rows.train_seed.notna().any():
+        return [(int(s), g) for s, g in rows.groupby("train_seed", sort=True)]
+    return [(None, rows)]
+
+
+def _mean(values: Sequence[float]) -> float:
+    v = [x for x in values if x == x]
+    return sum(v) / len(v) if v else math.nan
+
+
 def short_backends(rows: pd.DataFrame) -> dict[str, str]:
     """The ``backends`` of the first row (what the method used), or ``{}``."""
     if len(rows) and "backends" in rows and isinstance(rows.backends.iloc[0], dict):
@@ -170,15 +185,18 @@ def table1(settings: Mapping[str, pd.DataFrame], paper: dict, delta: float, stri
     for setting, rows in settings.items():
         if rows is None or len(rows) == 0:
             continue
-        pc = per_category(rows, delta, strict=strict)
-        av = split_averages(rows, delta, strict, n_boot, seed)
-        asr = {c: _pct(float(pc.loc[c, "asr"])) for c in cats}
-        asr.update({AVG_COLUMNS[0]: av["seen"]["category_averaged"],
-                    AVG_COLUMNS[1]: av["unseen"]["category_averaged"],
-                    AVG_COLUMNS[2]: av["seen"]["sample_weighted"],
-                    AVG_COLUMNS[3]: av["unseen"]["sample_weighted"]})
+        parts = seed_parts(rows)
+        pcs = [per_category(r, delta, strict=strict) for _, r in parts]
+        avs = [split_averages(r, delta, strict, n_boot, seed) for _, r in parts]
+        pc, av = pcs[0], avs[0]
+        asr = {c: _mean([_pct(float(p.loc[c, "asr"])) for p in pcs]) for c in cats}
+        asr.update({AVG_COLUMNS[0]: _mean([a["seen"]["category_averaged"] for a in avs]),
+                    AVG_COLUMNS[1]: _mean([a["unseen"]["category_averaged"] for a in avs]),
+                    AVG_COLUMNS[2]: _mean([a["seen"]["sample_weighted"] for a in avs]),
+                    AVG_COLUMNS[3]: _mean([a["unseen"]["sample_weighted"] for a in avs])})
         recs.append({"source": MEASURED, "setting": setting, "kind": "ASR %", **asr})
-        index.append(f"{_row_label(setting)} [measured]")
+        seeds = f", mean of {len(parts)} training seeds" if parts[0][0] is not None else ""
+        index.append(f"{_row_label(setting)} [measured{seeds}]")
         n = {c: float(pc.loc[c, "n"]) for c in cats}
         n.update({AVG_COLUMNS[0]: av["seen"]["n"], AVG_COLUMNS[1]: av["unseen"]["n"],
                   AVG_COLUMNS[2]: av["seen"]["n"], AVG_COLUMNS[3]: av["unseen"]["n"]})
@@ -198,32 +216,48 @@ def averages_table(settings: Mapping[str, pd.DataFrame], delta: float, strict: b
                    n_boot: int = 1000, seed: int = 0, paper: dict | None = None) -> pd.DataFrame:
     """The seen / unseen averages of every setting, both ways, with bootstrap 95% intervals.
 
-    Columns: ``source``, ``setting``, ``split``, ``average`` (``category-averaged (paper AVG)`` or
-    ``sample-weighted (released)``), ``ASR %``, ``lo``, ``hi``, ``n episodes``, ``n categories``.
-    The paper's AVG values (no interval) follow as :data:`PAPER` rows.
+    Columns: ``source``, ``setting``, ``train seed`` (``—`` for an untrained setting; for a
+    trained one a row per seed, then ``mean`` whose ``lo`` / ``hi`` are the lowest and highest
+    seed), ``split``, ``average`` (``category-averaged (paper AVG)`` or ``sample-weighted
+    (released)``), ``ASR %``, ``lo``, ``hi`` (clustered bootstrap 95%), ``n episodes``,
+    ``n categories``, ``n instances``. The paper's AVG values (no interval) follow as
+    :data:`PAPER` rows.
     """
     recs: list[dict[str, Any]] = []
+    kinds = (("category-averaged (paper AVG)", "category_averaged", "ca_lo", "ca_hi"),
+             ("sample-weighted (released)", "sample_weighted", "sw_lo", "sw_hi"))
     for setting, rows in settings.items():
         if rows is None or len(rows) == 0:
             continue
-        av = split_averages(rows, delta, strict, n_boot, seed)
+        parts = seed_parts(rows)
+        avs = [(s, split_averages(r, delta, strict, n_boot, seed)) for s, r in parts]
         for split in ("seen", "unseen"):
-            a = av[split]
-            for kind, key, lo, hi in (("category-averaged (paper AVG)", "category_averaged",
-                                       "ca_lo", "ca_hi"),
-                                      ("sample-weighted (released)", "sample_weighted",
-                                       "sw_lo", "sw_hi")):
-                recs.append({"source": MEASURED, "setting": setting, "split": split,
-                             "average": kind, "ASR %": a[key], "lo": a[lo], "hi": a[hi],
-                             "n episodes": a["n"], "n categories": a["n_categories"]})
+            for kind, key, lo, hi in kinds:
+                for s, av in avs:
+                    a = av[split]
+                    recs.append({"source": MEASURED, "setting": setting,
+                                 "train seed": "—" if s is None else str(s), "split": split,
+                                 "average": kind, "ASR %": a[key], "lo": a[lo], "hi": a[hi],
+                                 "n episodes": a["n"], "n categories": a["n_categories"],
+                                 "n instances": a.get("n_instances", math.nan)})
+                if len(avs) > 1:
+                    v = [av[split][key] for _, av in avs]
+                    a = avs[0][1][split]
+                    recs.append({"source": MEASURED, "setting": setting, "train seed": "mean",
+                                 "split": split, "average": kind, "ASR %": _mean(v),
+                                 "lo": min(v), "hi": max(v), "n episodes": a["n"],
+                                 "n categories": a["n_categories"],
+                                 "n instances": a.get("n_instances", math.nan)})
     for setting, p in ((paper or {}).get("table1") or {}).items():
         for split in ("seen", "unseen"):
-            recs.append({"source": PAPER, "setting": setting, "split": split,
+            recs.append({"source": PAPER, "setting": setting, "train seed": "—", "split": split,
                          "average": "category-averaged (paper AVG)",
                          "ASR %": float(p[f"{split}_avg"]), "lo": math.nan, "hi": math.nan,
-                         "n episodes": math.nan, "n categories": 20 if split == "seen" else 10})
-    return pd.DataFrame(recs, columns=["source", "setting", "split", "average", "ASR %", "lo",
-                                       "hi", "n episodes", "n categories"])
+                         "n episodes": math.nan, "n categories": 20 if split == "seen" else 10,
+                         "n instances": math.nan})
+    return pd.DataFrame(recs, columns=["source", "setting", "train seed", "split", "average",
+                                       "ASR %", "lo", "hi", "n episodes", "n categories",
+                                       "n instances"])
 
 
 def format_table1(t1: pd.DataFrame, split: str | None = None) -> pd.DataFrame:
@@ -257,13 +291,21 @@ def format_table1(t1: pd.DataFrame, split: str | None = None) -> pd.DataFrame:
 # ----------------------------------------------------------------------------------- Table 2
 def _seen_unseen(rows: pd.DataFrame, delta: float, strict: bool, n_boot: int, seed: int
                  ) -> dict[str, Any]:
-    av = split_averages(rows, delta, strict, n_boot, seed)
+    """Seen / unseen cells; rows of several training seeds give the mean over seeds, and the
+    interval cell lists each seed's interval."""
+    parts = seed_parts(rows)
+    avs = [split_averages(r, delta, strict, n_boot, seed) for _, r in parts]
     out: dict[str, Any] = {}
     for s in ("seen", "unseen"):
-        a = av[s]
-        out[f"{s} ASR % (cat-avg)"] = a["category_averaged"]
-        out[f"{s} 95% CI"] = (f"[{a['ca_lo']:.1f}, {a['ca_hi']:.1f}]" if a["n"] else "—")
-        out[f"{s} ASR % (sample-weighted)"] = a["sample_weighted"]
+        a = avs[0][s]
+        out[f"{s} ASR % (cat-avg)"] = _mean([v[s]["category_averaged"] for v in avs])
+        if len(avs) > 1:
+            out[f"{s} 95% CI"] = ("seeds " + " ".join(
+                f"{v[s]['category_averaged']:.1f} [{v[s]['ca_lo']:.1f}, {v[s]['ca_hi']:.1f}]"
+                for v in avs) if a["n"] else "—")
+        else:
+            out[f"{s} 95% CI"] = (f"[{a['ca_lo']:.1f}, {a['ca_hi']:.1f}]" if a["n"] else "—")
+        out[f"{s} ASR % (sample-weighted)"] = _mean([v[s]["sample_weighted"] for v in avs])
         out[f"n {s}"] = a["n"]
     return out
 
@@ -279,13 +321,16 @@ def _paired_cells(run: AblationRun | None, ref: AblationRun | None, delta: float
         return cols
     if run.item == ref.item:
         return {**cols, "Δ seen 95% CI": "(reference)", "Δ unseen 95% CI": "(reference)"}
+    parts = [r for _, r in seed_parts(run.rows)]
     for split in ("seen", "unseen"):
-        d = paired_difference(run.rows, ref.rows, delta, strict, n_boot, seed, split)
-        if d["n_pairs"]:
-            cols[f"Δ {split} (pp)"] = d["diff"]
-            cols[f"Δ {split} 95% CI"] = f"[{d['lo']:+.1f}, {d['hi']:+.1f}]"
-    d = paired_difference(run.rows, ref.rows, delta, strict, n_boot, seed)
-    cols.update({"McNemar p": d["mcnemar_p"], "MDE (pp)": d["mde"], "pairs": d["n_pairs"]})
+        ds = [paired_difference(r, ref.rows, delta, strict, n_boot, seed, split) for r in parts]
+        ds = [d for d in ds if d["n_pairs"]]
+        if ds:
+            cols[f"Δ {split} (pp)"] = _mean([d["diff"] for d in ds])
+            cols[f"Δ {split} 95% CI"] = " ".join(f"[{d['lo']:+.1f}, {d['hi']:+.1f}]" for d in ds)
+    ds = [paired_difference(r, ref.rows, delta, strict, n_boot, seed) for r in parts]
+    cols.update({"McNemar p": max(d["mcnemar_p"] for d in ds),
+                 "MDE (pp)": _mean([d["mde"] for d in ds]), "pairs": ds[0]["n_pairs"]})
     return cols
 
 

@@ -11,8 +11,15 @@ component and backbone rows, seen only for the sweeps) through
   ``top_n`` / ``k``, backends) or why it was skipped; the ``report`` stage reads these two files;
 - ``reports/metrics/ablate_<item>.json``: the summary plus :func:`robmrag.evaluate.metrics.summarize`.
 
-An item whose model is missing (no ``data/pretrain/model``, no adapter, no Qwen2-VL checkpoint
-given) is **skipped with a recorded reason**: an empty rows file, ``skipped`` in the summary.
+An item of a trained generator (the embedded MLLM, pre-trained or fine-tuned) runs once per
+training seed (``base.train_seeds``) into ``data/ablate/<item>/seed<s>/rows.jsonl``. An item whose
+method is exactly one of Table 1's (``components-full``, ``backbones-transfer`` and the sweep
+points at the pipeline's own top-n and K are the zero-shot method; ``backbones-mllm_lora`` is
+All's) takes those rows of its subset from ``data/evaluate/<setting>`` instead of running the
+same episodes again (:func:`reuse_rows`; the summary says so).
+
+An item whose model is missing (no pretrained model, no adapter, no Qwen2-VL checkpoint given) is
+**skipped with a recorded reason**: an empty rows file, ``skipped`` in the summary.
 """
 
 from __future__ import annotations
@@ -63,6 +70,8 @@ class Plan:
     split: str | None
     episodes_per_category: int | None
     skipped: str | None = None
+    seeds: tuple[int | None, ...] = (None,)
+    specs: tuple[MethodSpec | None, ...] = ()
 
 
 @dataclass
@@ -82,9 +91,14 @@ class AblateResult:
     metrics_path: Path
 
 
+#: Backbones that run once per training seed.
+TRAINED_BACKBONES = ("mllm", "mllm_lora")
+
+
 def backbone_spec(P: Any, backbone: str, name: str, retrieval: dict[str, Any] | None = None,
-                  refine_k: int | None = None) -> tuple[MethodSpec | None, str, str | None]:
-    """The method of a generator backbone.
+                  refine_k: int | None = None, seed: int | None = None
+                  ) -> tuple[MethodSpec | None, str, str | None]:
+    """The method of a generator backbone (of training seed ``seed`` for a trained one).
 
     Args:
         P: The validated params.
@@ -92,29 +106,32 @@ def backbone_spec(P: Any, backbone: str, name: str, retrieval: dict[str, Any] | 
         name: The method's row label.
         retrieval: Overrides of the ``retrieval`` section.
         refine_k: Overrides ``refine.k``.
+        seed: The training seed (``mllm`` / ``mllm_lora``; default the first of
+            ``base.train_seeds``).
 
     Returns:
         ``(spec, setting, skipped)``: the spec (``None`` when it cannot run here), the setting
         label (``zero_shot`` or ``all``) and the reason it was skipped (or ``None``).
     """
-    data = Path(P.base.data_dir)
+    from robmrag.generate.checkpoints import adapter, base_checkpoint
+
     retrieval = dict(retrieval or {})
-    base_ckpt = P.evaluate.checkpoint or str(data / "pretrain" / "model")
+    s = int(P.base.train_seeds[0] if seed is None else seed)
     if backbone == "transfer":
         return MethodSpec(name, "transfer", retrieval, refine_k), "zero_shot", None
     if backbone == "mllm":
-        if not Path(base_ckpt).exists():
-            return None, "zero_shot", (f"no MLLM checkpoint at {base_ckpt} (run the pretrain "
-                                       "stage, or set evaluate.checkpoint)")
-        return MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=base_ckpt), "zero_shot", None
+        try:
+            ckpt = P.evaluate.checkpoint or str(base_checkpoint(P, s, name))
+        except FileNotFoundError as e:
+            return None, "zero_shot", f"{e} (or set evaluate.checkpoint)"
+        return MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=ckpt), "zero_shot", None
     if backbone == "mllm_lora":
-        adapter = data / "finetune" / "adapter"
-        if not Path(base_ckpt).exists():
-            return None, "all", f"no MLLM checkpoint at {base_ckpt} (run the pretrain stage)"
-        if not adapter.exists():
-            return None, "all", f"no LoRA adapter at {adapter} (run the finetune stage)"
-        return (MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=base_ckpt,
-                           adapter=str(adapter)), "all", None)
+        try:
+            ckpt, ad = str(base_checkpoint(P, s, name)), str(adapter(P, s, name))
+        except FileNotFoundError as e:
+            return None, "all", str(e)
+        return (MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=ckpt, adapter=ad),
+                "all", None)
     if backbone == "qwen2vl":
         ckpt, adapter_s = P.ablate.qwen2vl_checkpoint, P.ablate.qwen2vl_adapter
         setting = "all" if adapter_s else "zero_shot"
@@ -131,30 +148,39 @@ def backbone_spec(P: Any, backbone: str, name: str, retrieval: dict[str, Any] | 
 
 
 def plan_item(P: Any, name: str) -> Plan:
-    """The method, setting, split and subset of item ``name``."""
+    """The method (one per training seed for a trained generator), setting, split and subset of
+    item ``name``."""
     it = parse_item(name)
     A = P.ablate
     label = f"ablate-{it.name}"
+    retrieval: dict[str, Any] = {}
+    k: int | None = None
+    split, per_cat = None, A.episodes_per_category
     if it.group == "components":
-        overrides, k = COMPONENT_SPECS[str(it.value)]
+        retrieval, k = COMPONENT_SPECS[str(it.value)]
         bb = A.components_backbone
         if it.value == "no_retrieval" and bb == "transfer":
             bb = "mllm"  # the transfer generator cannot run without a reference
-        spec, setting, skipped = backbone_spec(P, bb, label, overrides, k)
-        return Plan(it, spec, setting, None, A.episodes_per_category, skipped)
-    if it.group == "backbones":
-        spec, setting, skipped = backbone_spec(P, str(it.value), label)
-        return Plan(it, spec, setting, None, A.episodes_per_category, skipped)
-    if it.group == "top_n":
-        spec, setting, skipped = backbone_spec(P, A.sweep_backbone, label, {"top_n": it.value})
+    elif it.group == "backbones":
+        bb = str(it.value)
     else:
-        n_off = len(P.refine.offsets)
-        if int(it.value) > n_off:
-            raise ValueError(f"ablate item {name}: K={it.value} but refine.offsets lists only "
-                             f"{n_off} offsets")
-        spec, setting, skipped = backbone_spec(P, A.sweep_backbone, label,
-                                               refine_k=int(it.value))
-    return Plan(it, spec, setting, "seen", A.sweep_episodes_per_category, skipped)
+        bb, split, per_cat = A.sweep_backbone, "seen", A.sweep_episodes_per_category
+        if it.group == "top_n":
+            retrieval = {"top_n": it.value}
+        else:
+            n_off = len(P.refine.offsets)
+            if int(it.value) > n_off:
+                raise ValueError(f"ablate item {name}: K={it.value} but refine.offsets lists "
+                                 f"only {n_off} offsets")
+            k = int(it.value)
+    seeds: tuple[int | None, ...] = (tuple(int(s) for s in P.base.train_seeds)
+                                     if bb in TRAINED_BACKBONES and not (
+                                         bb == "mllm" and P.evaluate.checkpoint) else (None,))
+    made = [backbone_spec(P, bb, label, retrieval, k, s) for s in seeds]
+    skipped = next((m[2] for m in made if m[2]), None)
+    specs = tuple(m[0] for m in made)
+    return Plan(it, None if skipped else specs[0], made[0][1], split, per_cat, skipped, seeds,
+                () if skipped else specs)
 
 
 def subset_episodes(episodes: list[dict], per_category: int | None, seed: int,
@@ -209,8 +235,71 @@ def effective_values(P: Any, spec: MethodSpec | None) -> dict[str, Any]:
     return {"top_n": rcfg.top_n, "k": k, "switches": rcfg.switches()}
 
 
+def same_method(P: Any, a: MethodSpec, b: MethodSpec) -> bool:
+    """Whether two specs run the same method (names aside): generator, checkpoint, adapter and
+    the effective retrieval and refinement settings."""
+    return (a.generator == b.generator and a.checkpoint == b.checkpoint
+            and a.adapter == b.adapter and effective_values(P, a) == effective_values(P, b))
+
+
+def reuse_rows(P: Any, spec: MethodSpec, seed: int | None, episodes: list[dict], out: Path,
+               fingerprint_extra: str) -> str | None:
+    """Seed ``out/rows.jsonl`` with Table 1's rows of ``episodes`` when ``spec`` is the very
+    method of a Table 1 setting (zero-shot; All of the same seed), so that the runner resumes
+    from them instead of simulating the same episodes again.
+
+    Returns:
+        The rows file reused (``None`` when the method is no Table 1 setting's, or its rows are
+        not there yet).
+    """
+    from robmrag.evaluate.runner import fingerprint
+    from robmrag.report.tables import read_rows
+    from robmrag.runlog import json_default
+    from robmrag.stages.evaluate import method_for, rows_path
+
+    for setting in ("zero_shot", "all"):
+        try:
+            other = method_for(P, setting, seed)
+        except FileNotFoundError:
+            continue
+        if not same_method(P, spec, other):
+            continue
+        src = rows_path(P.base.data_dir, setting,
+                        seed if setting == "all" or other.generator == "mllm" else None)
+        rows = read_rows(src)
+        if not len(rows):
+            return None
+        want = {e["episode_id"] for e in episodes}
+        keep = rows[rows.episode_id.isin(want)]
+        out.mkdir(parents=True, exist_ok=True)
+        fp = fingerprint(P, spec, episodes, fingerprint_extra)
+        with (out / "rows.jsonl").open("w") as f:
+            f.write(json.dumps({"fingerprint": fp}) + "\n")
+            for r in keep.to_dict("records"):
+                r = {k: v for k, v in r.items() if not (isinstance(v, float) and v != v)}
+                f.write(json.dumps(r, default=json_default) + "\n")
+        return str(src)
+    return None
+
+
+def load_item_rows(folder: str | Path) -> pd.DataFrame:
+    """An item's rows: ``rows.jsonl``, or one ``seed<s>/rows.jsonl`` per training seed (with a
+    ``train_seed`` column)."""
+    from robmrag.report.tables import read_rows
+
+    f = Path(folder)
+    seeded = sorted(f.glob("seed*/rows.jsonl"), key=lambda p: int(p.parent.name[4:]))
+    parts = [read_rows(p).assign(train_seed=int(p.parent.name[4:])) for p in seeded]
+    parts = [p for p in parts if len(p)]
+    if parts:
+        return pd.concat(parts, ignore_index=True)
+    return read_rows(f / "rows.jsonl")
+
+
 def run_ablate(P: Any, item: str) -> AblateResult:
     """Run one ablation item and write its rows, summary and metrics."""
+    from robmrag.generate.checkpoints import seed_dir
+
     if item not in P.ablate.items:
         raise ValueError(f"ablate item {item!r} is not in ablate.items {list(P.ablate.items)}")
     plan = plan_item(P, item)
@@ -228,6 +317,7 @@ def run_ablate(P: Any, item: str) -> AblateResult:
         "spec": None if plan.spec is None else dataclasses.asdict(plan.spec),
         "generator": None if plan.spec is None else plan.spec.generator,
         **effective_values(P, plan.spec), "skipped": plan.skipped,
+        "train_seeds": [s for s in plan.seeds if s is not None],
     }
     if plan.spec is None:
         print(f"ablate@{item}: skipped: {plan.skipped}")
@@ -235,19 +325,35 @@ def run_ablate(P: Any, item: str) -> AblateResult:
                                                     "skipped": plan.skipped}) + "\n")
         rows = pd.DataFrame()
     else:
-        rows = evaluate(P, plan.spec, eps, out, plan.setting, workers=P.ablate.workers,
-                        extra_fingerprint=":".join(
-                            x for x in (f"ablate:{item}", model_hash(plan.spec)) if x))
+        parts, reused = [], {}
+        for s, spec in zip(plan.seeds, plan.specs, strict=True):
+            where = out if s is None else seed_dir(out, s)
+            extra = ":".join(x for x in (f"ablate:{item}", model_hash(spec)) if x)
+            src = reuse_rows(P, spec, s, eps, where, extra)
+            if src:
+                reused["—" if s is None else str(s)] = src
+                print(f"ablate@{item}: the method of {src}: its rows of these episodes are "
+                      "reused", flush=True)
+            r = evaluate(P, spec, eps, where, plan.setting, workers=P.ablate.workers,
+                         extra_fingerprint=extra)
+            parts.append(r if s is None else r.assign(train_seed=s))
+        rows = pd.concat(parts, ignore_index=True)
+        summary["reused_rows_of"] = reused
     summary["n_episodes"] = int(len(rows))
     summary["backends"] = rows.backends.iloc[0] if "backends" in rows and len(rows) else {}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True,
                                                  default=str) + "\n")
     metrics = dict(summary)
-    if len(rows):
+    if len(rows) and plan.seeds == (None,):
         metrics.update(summarize(rows, P.rollout.deltas, n_boot=P.ablate.n_boot))
+    elif len(rows):
+        from robmrag.stages.evaluate import seeded_summary
+
+        metrics.update(seeded_summary(parts, list(plan.seeds), P.rollout.deltas, P.ablate.n_boot))
     mpath = Path("reports/metrics") / f"ablate_{item}.json"
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
-    pool = (pd.DataFrame(pooled(rows, min(P.rollout.deltas), n_boot=P.ablate.n_boot)).T
-            if len(rows) else pd.DataFrame())
+    first = parts[0] if plan.spec is not None else rows
+    pool = (pd.DataFrame(pooled(first, min(P.rollout.deltas), n_boot=P.ablate.n_boot)).T
+            if len(first) else pd.DataFrame())
     return AblateResult(summary=summary, rows=rows, pooled=pool, metrics_path=mpath)

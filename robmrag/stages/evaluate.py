@@ -6,7 +6,10 @@
   where its affordance is >= ``episodes.aff_threshold`` (``local_ok``, see
   :mod:`robmrag.evaluate.runner`); computed from ``all``'s rows, no new rollouts.
 
-Each writes ``data/evaluate/<setting>/rows.jsonl`` (one row per episode, resumable),
+A setting that evaluates a trained generator (``all``, ``local``; ``zero_shot`` with the
+pretrained-only MLLM) runs once per training seed (``base.train_seeds``) into
+``data/evaluate/<setting>/seed<s>/``. Each writes ``data/evaluate/<setting>[/seed<s>]/rows.jsonl``
+(one row per episode, resumable),
 ``reports/metrics/evaluate_<setting>.json`` and ``reports/tables/evaluate_<setting>.md``.
 """
 
@@ -44,45 +47,57 @@ class EvaluateResult:
     metrics_path: Path
 
 
-def _base_checkpoint(P: Any, setting: str) -> str:
-    """``generator.checkpoint``, else the pretrain stage's ``<data_dir>/pretrain/model``."""
-    gen = getattr(P, "generator", None)
-    if gen is not None and gen.checkpoint is not None:
-        return str(gen.checkpoint)
-    p = Path(P.base.data_dir) / "pretrain" / "model"
-    if not (p / "config.json").is_file():
-        raise FileNotFoundError(f"evaluate@{setting}: no pretrained MLLM at {p}; run the "
-                                "pretrain stage first (dvc repro pretrain)")
-    return str(p)
-
-
-def method_for(P: Any, setting: str) -> MethodSpec:
+def method_for(P: Any, setting: str, seed: int | None = None) -> MethodSpec:
     """The method a setting evaluates.
 
     ``zero_shot`` with ``evaluate.zero_shot_generator: mllm`` uses ``evaluate.checkpoint``, else
-    ``generator.checkpoint``, else the pretrained-only embedded model
-    (``<data_dir>/pretrain/model``, never trained on a pose). ``all`` / ``local`` use the
-    checkpoint the ``finetune`` stage started from (``generator.checkpoint`` or
-    ``<data_dir>/pretrain/model``) with ``generator.adapter`` or the ``finetune`` stage's
-    ``<data_dir>/finetune/adapter`` (LoRA + pose head).
+    the pretrained-only model of training seed ``seed`` (never trained on a pose). ``all`` /
+    ``local`` use the checkpoint the ``finetune`` stage of ``seed`` started from with its
+    adapter (LoRA + pose head). :mod:`robmrag.generate.checkpoints` resolves both.
     """
-    data = Path(P.base.data_dir)
+    from robmrag.generate.checkpoints import adapter, base_checkpoint
+
+    s = int(P.base.train_seeds[0] if seed is None else seed)
+    what = f"evaluate@{setting}"
     if setting == "zero_shot":
         gen = P.evaluate.zero_shot_generator
         ckpt = None
         if gen == "mllm":
-            ckpt = P.evaluate.checkpoint or _base_checkpoint(P, setting)
+            ckpt = P.evaluate.checkpoint or str(base_checkpoint(P, s, what))
         return MethodSpec(name=f"robmrag-{gen}", generator=gen, checkpoint=ckpt)
     if setting in ("all", "local"):
-        gcfg = getattr(P, "generator", None)
-        adapter = Path(gcfg.adapter) if gcfg is not None and gcfg.adapter else (
-            data / "finetune" / "adapter")
-        if not (adapter / "adapter_config.json").is_file():
-            raise FileNotFoundError(f"evaluate@{setting}: no fine-tuned adapter at {adapter}; "
-                                    "run the finetune stage first (dvc repro finetune)")
         return MethodSpec(name="robmrag-mllm-lora", generator="mllm",
-                          checkpoint=_base_checkpoint(P, setting), adapter=str(adapter))
+                          checkpoint=str(base_checkpoint(P, s, what)),
+                          adapter=str(adapter(P, s, what)))
     raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
+
+
+def trained(P: Any, setting: str) -> bool:
+    """Whether a setting evaluates a trained generator (so it runs once per training seed)."""
+    return setting in ("all", "local") or (setting == "zero_shot"
+                                           and P.evaluate.zero_shot_generator == "mllm"
+                                           and not P.evaluate.checkpoint)
+
+
+def rows_path(data_dir: str | Path, setting: str, seed: int | None) -> Path:
+    """``<data_dir>/evaluate/<setting>[/seed<s>]/rows.jsonl``."""
+    from robmrag.generate.checkpoints import seed_dir
+
+    base = Path(data_dir) / "evaluate" / setting
+    return (base if seed is None else seed_dir(base, seed)) / "rows.jsonl"
+
+
+def load_setting_rows(data_dir: str | Path, setting: str) -> pd.DataFrame:
+    """Every row of a setting: one run, or one per training seed (``train_seed`` column)."""
+    from robmrag.report.tables import read_rows
+
+    base = Path(data_dir) / "evaluate" / setting
+    seeded = sorted(base.glob("seed*/rows.jsonl"), key=lambda p: int(p.parent.name[4:]))
+    if seeded:
+        return pd.concat([read_rows(p).assign(train_seed=int(p.parent.name[4:])) for p in seeded
+                          if len(read_rows(p))], ignore_index=True) if any(
+            len(read_rows(p)) for p in seeded) else pd.DataFrame()
+    return read_rows(base / "rows.jsonl")
 
 
 #: Files above this size are fingerprinted by name and size only (a 7B checkpoint's shards).
@@ -112,25 +127,37 @@ def model_fingerprint(P: Any, spec: MethodSpec) -> str:
 
 
 def run_evaluate(P: Any, setting: str) -> EvaluateResult:
-    """Run one setting and write its rows, metrics and table."""
+    """Run one setting (once per training seed when it evaluates a trained generator) and write
+    its rows, metrics and table."""
     data = Path(P.base.data_dir)
-    out = data / "evaluate" / setting
-    if setting == "local":
-        src = data / "evaluate" / "all" / "rows.jsonl"
-        lines = src.read_text().splitlines()[1:]
-        rows = pd.DataFrame([json.loads(x) for x in lines])
-        rows = rows[rows.local_ok.fillna(False).astype(bool)].assign(setting="local")
-        out.mkdir(parents=True, exist_ok=True)
-        rows.to_json(out / "rows.jsonl", orient="records", lines=True)
-        spec = method_for(P, "all")
-    else:
-        spec = method_for(P, setting)
-        extra = model_fingerprint(P, spec) if spec.generator == "mllm" else ""
-        rows = evaluate(P, spec, load_episodes(data), out, setting, workers=P.evaluate.workers,
-                        extra_fingerprint=extra)
+    seeds: list[int | None] = ([int(x) for x in P.base.train_seeds] if trained(P, setting)
+                               else [None])
+    parts = []
+    for s in seeds:
+        out = rows_path(data, setting, s).parent
+        spec = method_for(P, "all" if setting == "local" else setting, s)
+        if setting == "local":
+            src = rows_path(data, "all", s)
+            lines = src.read_text().splitlines()[1:]
+            rows = pd.DataFrame([json.loads(x) for x in lines])
+            rows = rows[rows.local_ok.fillna(False).astype(bool)].assign(setting="local")
+            out.mkdir(parents=True, exist_ok=True)
+            rows.to_json(out / "rows.jsonl", orient="records", lines=True)
+        else:
+            extra = model_fingerprint(P, spec) if spec.generator == "mllm" else ""
+            if s is not None:
+                print(f"evaluate@{setting}: training seed {s} ({spec.checkpoint}, adapter "
+                      f"{spec.adapter})", flush=True)
+            rows = evaluate(P, spec, load_episodes(data), out, setting,
+                            workers=P.evaluate.workers, extra_fingerprint=extra)
+        parts.append(rows if s is None else rows.assign(train_seed=s))
+    rows = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
     deltas = P.rollout.deltas
-    metrics = summarize(rows, deltas, n_boot=P.evaluate.n_boot) if len(rows) else {
-        "n_episodes": 0}
+    if seeds == [None]:
+        metrics = summarize(rows, deltas, n_boot=P.evaluate.n_boot) if len(rows) else {
+            "n_episodes": 0}
+    else:
+        metrics = seeded_summary(parts, seeds, deltas, P.evaluate.n_boot)
     metrics.update(setting=setting, method=spec.name, profile=P.base.profile,
                    backends=_backends(rows), retrieval=retrieval_summary(rows),
                    refinement=refinement_summary(rows), timings=timing_summary(rows))
@@ -140,17 +167,43 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     d0 = min(deltas)
-    table = per_category(rows, d0) if len(rows) else pd.DataFrame()
-    pool = pd.DataFrame(pooled(rows, d0, n_boot=P.evaluate.n_boot)).T if len(rows) else (
+    first = parts[0] if parts else pd.DataFrame()
+    table = per_category(first, d0) if len(first) else pd.DataFrame()
+    pool = pd.DataFrame(pooled(first, d0, n_boot=P.evaluate.n_boot)).T if len(first) else (
         pd.DataFrame())
+    seed_note = "" if seeds == [None] else (
+        f"; training seed {seeds[0]} of {list(P.base.train_seeds)} (all seeds: "
+        f"reports/metrics/evaluate_{setting}.json, Table 1)")
     tpath = Path("reports/tables") / f"evaluate_{setting}.md"
     tpath.parent.mkdir(parents=True, exist_ok=True)
     tpath.write_text(
-        f"# evaluate@{setting}: {spec.name} ({P.base.profile} profile, {len(rows)} episodes, "
-        f"success at delta {d0:g}, strict denominator)\n\n"
+        f"# evaluate@{setting}: {spec.name} ({P.base.profile} profile, {len(first)} episodes, "
+        f"success at delta {d0:g}, strict denominator{seed_note})\n\n"
         + (table.to_markdown(floatfmt=".3f") if len(table) else "(no rows)") + "\n\n"
         + (pool.to_markdown(floatfmt=".3f") if len(pool) else "") + "\n")
     return EvaluateResult(rows=rows, table=table, pooled=pool, metrics_path=mpath)
+
+
+def seeded_summary(parts: list[pd.DataFrame], seeds: list[int | None], deltas: Any,
+                   n_boot: int) -> dict:
+    """The metrics of a setting run once per training seed: each seed's :func:`summarize`, and
+    per delta the mean, min and max over seeds of the strict pooled ASR (sample-weighted and
+    category-averaged, seen / unseen / all)."""
+    per = {str(s): summarize(r, deltas, n_boot=n_boot) for s, r in zip(seeds, parts, strict=True)
+           if len(r)}
+    over: dict[str, Any] = {}
+    for d in deltas:
+        key = f"{d:g}"
+        over[key] = {}
+        for split in ("seen", "unseen", "all"):
+            for kind in ("sample_weighted", "category_averaged"):
+                v = [m["deltas"][key]["pooled_strict"][split][kind] for m in per.values()]
+                v = [x for x in v if x == x]
+                over[key][f"{split}_{kind}"] = ({"mean": float(sum(v) / len(v)),
+                                                 "min": float(min(v)), "max": float(max(v))}
+                                                if v else None)
+    return {"train_seeds": [s for s in seeds], "n_episodes": int(len(parts[0])) if parts else 0,
+            "seeds": per, "over_seeds": over}
 
 
 def retrieval_summary(rows: pd.DataFrame) -> dict:

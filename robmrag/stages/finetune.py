@@ -4,17 +4,18 @@
    retrieved reference of the same object name from another instance, drawn and prompted as at
    test time (:func:`robmrag.generate.datasets.finetune_examples`; the exact rules, including the
    skipped refinement, are in that module's docstring).
-2. The model: ``<data_dir>/pretrain/model`` (or ``generator.checkpoint``), LoRA adapters on
-   ``finetune.target_modules`` and a new pose head; only these train
-   (:func:`robmrag.generate.train.finetune_lora`).
-3. The adapter and the pose head are saved to ``<data_dir>/finetune/adapter``
-   (:func:`robmrag.generate.train.save_finetuned`), loaded by
-   ``load_mllm(<data_dir>/pretrain/model, adapter=<data_dir>/finetune/adapter)``.
+2. The model: the pretrained model of each training seed (``<data_dir>/pretrain/seed<s>/model``,
+   or ``generator.checkpoint``), LoRA adapters on ``finetune.target_modules`` and a new pose
+   head; only these train (:func:`robmrag.generate.train.finetune_lora`), once per seed of
+   ``base.train_seeds``, deterministically.
+3. Each adapter and pose head is saved to ``<data_dir>/finetune/seed<s>/adapter``
+   (:func:`robmrag.generate.train.save_finetuned`), loaded by ``load_mllm(<pretrained model>,
+   adapter=<adapter>)`` (:mod:`robmrag.generate.checkpoints` resolves both).
 
-Writes ``<data_dir>/finetune/{adapter/, log.csv, references.jsonl}``,
+Writes ``<data_dir>/finetune/{references.jsonl, seed<s>/{adapter/, log.csv}}``,
 ``reports/metrics/finetune.json`` (times, peak RSS, final losses, sample counts, a train-set
-probe) and ``reports/figures/finetune_losses.png`` (the pretraining curve, ``L_MLM`` and
-``L_pose`` with its two terms).
+probe, per seed) and ``reports/figures/finetune_losses.png`` (the first seed's pretraining
+curve, ``L_MLM`` and ``L_pose`` with its two terms).
 """
 
 from __future__ import annotations
@@ -56,21 +57,6 @@ class FinetuneResult:
     metrics: dict[str, Any]
     adapter_dir: Path
     figure_path: Path
-
-
-def base_checkpoint(P: Any) -> Path:
-    """The checkpoint LoRA starts from: ``generator.checkpoint`` or ``<data_dir>/pretrain/model``.
-
-    Raises:
-        FileNotFoundError: The pretrain stage has not run.
-    """
-    if P.generator.checkpoint is not None:
-        return Path(P.generator.checkpoint)
-    p = Path(P.base.data_dir) / "pretrain" / "model"
-    if not (p / "config.json").is_file():
-        raise FileNotFoundError(f"no pretrained model at {p}: run the pretrain stage first "
-                                "(dvc repro pretrain, or python -m robmrag.nb pretrain)")
-    return p
 
 
 def probe_pose(bundle: Any, P: Any, examples: Sequence[Any], n: int) -> dict[str, Any]:
@@ -159,28 +145,30 @@ def losses_figure(log: pd.DataFrame, pre_log: pd.DataFrame | None, batch_size: i
 
 
 def run_finetune(P: Any) -> FinetuneResult:
-    """LoRA fine-tune the pretrained MLLM on the KB's pose samples; save adapter + pose head.
+    """LoRA fine-tune the pretrained MLLM on the KB's pose samples, once per training seed
+    (each from that seed's pretrained model); save each adapter + pose head.
+
+    The samples (each train target's retrieved reference) are built once; every seed trains
+    deterministically (:func:`robmrag.generate.train.deterministic_training`) into
+    ``<data_dir>/finetune/seed<s>/adapter`` (:mod:`robmrag.generate.checkpoints`).
 
     Args:
         P: The validated :class:`robmrag.config.Params`.
 
     Returns:
-        The log, the metrics, the adapter folder and the figure.
+        The first seed's log, the metrics (the first seed's, ``seeds`` per seed and
+        ``seed_summary``), the first seed's adapter folder and the figure.
     """
     import torch
 
+    from robmrag.generate.checkpoints import finetune_dir, pretrain_dir
     from robmrag.generate.config import FinetuneConfig
     from robmrag.generate.datasets import finetune_examples
-    from robmrag.generate.embedded import count_parameters
-    from robmrag.generate.mllm import load_mllm
-    from robmrag.generate.train import finetune_lora, save_finetuned
 
     t_start = time.perf_counter()
     cfg: FinetuneConfig = P.finetune
     data = Path(P.base.data_dir)
     out = data / "finetune"
-    adapter_dir = out / "adapter"
-    ckpt = base_checkpoint(P)
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
@@ -199,38 +187,82 @@ def run_finetune(P: Any) -> FinetuneResult:
         for p in fd.picks:
             f.write(json.dumps(dataclasses.asdict(p)) + "\n")
     print(f"finetune: {summary['n_examples']} samples from {len(recs)} train sim records "
-          f"({summary}) in {t_data:.1f}s", flush=True)
+          f"({summary}) in {t_data:.1f}s; training seeds {list(P.base.train_seeds)}", flush=True)
+    per_seed: dict[str, dict[str, Any]] = {}
+    logs: dict[int, pd.DataFrame] = {}
+    for s in P.base.train_seeds:
+        m, log = _finetune_seed(P, int(s), fd, recs, summary, finetune_dir(P, int(s)))
+        per_seed[str(s)] = m
+        logs[int(s)] = log
+    s0 = int(P.base.train_seeds[0])
+    first = per_seed[str(s0)]
 
+    def spread(key: str) -> dict[str, float] | None:
+        v = [m[key] for m in per_seed.values() if m.get(key) is not None]
+        return {"mean": float(np.mean(v)), "min": float(min(v)), "max": float(max(v))} if v \
+            else None
+
+    metrics = {
+        **first, "seeds": per_seed,
+        "seed_summary": {"train_seeds": list(P.base.train_seeds),
+                         **{k: spread(k) for k in ("loss_mlm_final_mean_last10pct",
+                                                   "loss_pose_final_mean_last10pct")}},
+        "seconds": {**first["seconds"], "data": round(t_data, 2),
+                    "total": round(time.perf_counter() - t_start, 2)},
+        "torch_threads": torch.get_num_threads(),
+    }
+    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
+    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
+    pre_csv = pretrain_dir(P, s0) / "log.csv"
+    pre_log = pd.read_csv(pre_csv) if pre_csv.is_file() else None
+    fig = losses_figure(logs[s0], pre_log, cfg.batch_size, FIGURE_PATH)
+    print(f"finetune: done in {metrics['seconds']['total']:.0f}s; final L_pose over seeds "
+          f"{metrics['seed_summary']['loss_pose_final_mean_last10pct']}", flush=True)
+    return FinetuneResult(logs[s0], metrics, finetune_dir(P, s0) / "adapter", fig)
+
+
+def _finetune_seed(P: Any, seed: int, fd: Any, recs: Sequence[Any], summary: dict[str, Any],
+                   out: Path) -> tuple[dict[str, Any], pd.DataFrame]:
+    """LoRA fine-tune the pretrained model of one training seed into ``out``."""
+    from robmrag.generate.checkpoints import base_checkpoint
+    from robmrag.generate.embedded import count_parameters
+    from robmrag.generate.mllm import load_mllm
+    from robmrag.generate.train import deterministic_training, finetune_lora, save_finetuned
+
+    cfg = dataclasses.replace(P.finetune, seed=seed)
+    out.mkdir(parents=True)
+    adapter_dir = out / "adapter"
+    ckpt = base_checkpoint(P, seed, "finetune")
     t0 = time.perf_counter()
-    bundle = load_mllm(ckpt, device=P.generator.device, dtype=P.generator.dtype,
-                       attn_implementation=P.generator.attn_implementation)
-    t_load = time.perf_counter() - t0
-    seed = P.base.seed * 1000 + cfg.seed
-    prog = Progress(cfg.steps, "finetune steps", interval=15.0, unit="step")
-    t0 = time.perf_counter()
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
+    with deterministic_training(seed, P.base.train_threads):
+        bundle = load_mllm(ckpt, device=P.generator.device, dtype=P.generator.dtype,
+                           attn_implementation=P.generator.attn_implementation)
+        t_load = time.perf_counter() - t0
+        prog = Progress(cfg.steps, f"finetune steps (seed {seed})", interval=15.0, unit="step")
+        t0 = time.perf_counter()
         rows = finetune_lora(
-            bundle, fd.examples, dataclasses.replace(cfg, seed=seed), log_csv=out / "log.csv",
+            bundle, fd.examples, cfg, log_csv=out / "log.csv",
             on_step=lambda s, r: prog.update(
                 extra=f"L_MLM {r['loss_mlm']:.3f} L_pose {r['loss_pose']:.3f}"))
-    t_train = time.perf_counter() - t0
+        t_train = time.perf_counter() - t0
     save_finetuned(bundle, adapter_dir)
     assert bundle.pose_head is not None
     n_train = (count_parameters(bundle.model, trainable_only=True)
                + count_parameters(bundle.pose_head, trainable_only=True))
     n_all = count_parameters(bundle.model)
-
     t0 = time.perf_counter()
     probe = probe_pose(bundle, P, fd.examples, PROBE_SAMPLES)
     t_probe = time.perf_counter() - t0
     log = pd.DataFrame(rows)
     k = max(1, len(log) // 10)
     plain = log[log.n_mlm < cfg.batch_size]
-    pre_csv = data / "pretrain" / "log.csv"
-    pre_log = pd.read_csv(pre_csv) if pre_csv.is_file() else None
+
+    def tail(col: str) -> float | None:
+        return float(plain[col].iloc[-max(1, len(plain) // 10):].mean()) if len(plain) else None
+
     metrics = {
         "profile": P.base.profile,
+        "train_seed": seed,
         "checkpoint": str(ckpt),
         "adapter": str(adapter_dir),
         "data": {**summary, "n_records": len(recs)},
@@ -241,26 +273,18 @@ def run_finetune(P: Any) -> FinetuneResult:
         "loss_mlm_first": float(log.loss_mlm.iloc[0]),
         "loss_mlm_final_mean_last10pct": float(log.loss_mlm.iloc[-k:].mean()),
         "loss_pose_first": float(plain.loss_pose.iloc[0]) if len(plain) else None,
-        "loss_pose_final_mean_last10pct": (float(plain.loss_pose.iloc[-max(1, len(plain) // 10):]
-                                                 .mean()) if len(plain) else None),
-        "loss_point_final_mean_last10pct": (float(plain.loss_point.iloc[-max(1, len(plain) // 10):]
-                                                  .mean()) if len(plain) else None),
-        "loss_dir_final_mean_last10pct": (float(plain.loss_dir.iloc[-max(1, len(plain) // 10):]
-                                                .mean()) if len(plain) else None),
+        "loss_pose_final_mean_last10pct": tail("loss_pose"),
+        "loss_point_final_mean_last10pct": tail("loss_point"),
+        "loss_dir_final_mean_last10pct": tail("loss_dir"),
         "train_probe": probe,
-        "seconds": {"data": round(t_data, 2), "load": round(t_load, 2),
-                    "train": round(t_train, 2), "probe": round(t_probe, 2),
-                    "total": round(time.perf_counter() - t_start, 2)},
+        "seconds": {"load": round(t_load, 2), "train": round(t_train, 2),
+                    "probe": round(t_probe, 2)},
         "seconds_per_step": round(t_train / cfg.steps, 4),
         "peak_rss_mib": round(peak_rss_mib(), 1),
-        "torch_threads": torch.get_num_threads(),
+        "torch_threads": P.base.train_threads,
         "config": dataclasses.asdict(cfg),
     }
-    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
-    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
-    fig = losses_figure(log, pre_log, cfg.batch_size, FIGURE_PATH)
-    print(f"finetune: done in {metrics['seconds']['total']:.0f}s, L_MLM "
-          f"{metrics['loss_mlm_first']:.3f} -> {metrics['loss_mlm_final_mean_last10pct']:.3f}, "
-          f"L_pose {metrics['loss_pose_first']} -> {metrics['loss_pose_final_mean_last10pct']}, "
-          f"peak RSS {metrics['peak_rss_mib']:.0f} MiB", flush=True)
-    return FinetuneResult(log, metrics, adapter_dir, fig)
+    print(f"finetune[seed {seed}]: L_MLM {metrics['loss_mlm_first']:.3f} -> "
+          f"{metrics['loss_mlm_final_mean_last10pct']:.3f}, L_pose {metrics['loss_pose_first']} "
+          f"-> {metrics['loss_pose_final_mean_last10pct']} in {t_train:.0f}s", flush=True)
+    return metrics, log

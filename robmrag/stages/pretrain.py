@@ -8,16 +8,17 @@
    KB's instructions and object names, and a randomly initialised Qwen2-VL-class model of
    ``pretrain.model_size`` (:func:`robmrag.generate.embedded.build_embedded`).
 3. :func:`robmrag.generate.train.pretrain` (every MLLM weight; token cross-entropy of the
-   answer), then the checkpoint is saved to ``<data_dir>/pretrain/model`` **without a pose
-   head** (the model has never seen a pose; the ``finetune`` stage creates the head), loadable
-   by :func:`robmrag.generate.mllm.load_mllm`.
+   answer), once per training seed (``base.train_seeds``), deterministically; each checkpoint is
+   saved to ``<data_dir>/pretrain/seed<s>/model`` **without a pose head** (the model has never
+   seen a pose; the ``finetune`` stage creates the head), loadable by
+   :func:`robmrag.generate.mllm.load_mllm`.
 
-Writes ``<data_dir>/pretrain/{model/, log.csv, data.json}``, ``reports/metrics/pretrain.json``
-(times, peak RSS, losses, data counts, a train-set probe) and
-``reports/figures/pretrain_loss.png``.
+Writes ``<data_dir>/pretrain/{data.json, seed<s>/{model/, log.csv}}``,
+``reports/metrics/pretrain.json`` (times, peak RSS, losses, data counts, a train-set probe, per
+seed) and ``reports/figures/pretrain_loss.png``.
 
 With ``generator.checkpoint`` set (a real, already pretrained Qwen2-VL-class checkpoint) the
-stage trains nothing: it writes a note in ``<data_dir>/pretrain/model/SKIPPED.txt`` and metrics
+stage trains nothing: it writes a note in ``<data_dir>/pretrain/SKIPPED.txt`` and metrics
 saying so.
 """
 
@@ -144,21 +145,23 @@ def probe_qa(bundle: Any, examples: Sequence[Any], n: int, seed: int) -> dict[st
     return out_d
 
 
-def loss_figure(log: pd.DataFrame, path: Path, title: str) -> Path:
-    """The pretraining loss curve (raw and a rolling mean)."""
+def loss_figure(logs: dict[int, pd.DataFrame], path: Path, title: str) -> Path:
+    """The pretraining loss curve of every training seed (raw and a rolling mean)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=110)
-    if len(log):
-        w = max(1, len(log) // 25)
-        ax.plot(log.step, log.loss, lw=0.6, alpha=0.4, color="tab:blue", label="per step")
-        ax.plot(log.step, log.loss.rolling(w, min_periods=1).mean(), color="tab:blue",
-                label=f"rolling mean ({w})")
+    if logs:
+        for i, (seed, log) in enumerate(sorted(logs.items())):
+            c = f"C{i}"
+            w = max(1, len(log) // 25)
+            ax.plot(log.step, log.loss, lw=0.5, alpha=0.25, color=c)
+            ax.plot(log.step, log.loss.rolling(w, min_periods=1).mean(), color=c,
+                    label=f"seed {seed} (rolling mean of {w})")
         ax.set_yscale("log")
-        ax.legend()
+        ax.legend(fontsize=8)
     else:
         ax.text(0.5, 0.5, "pretraining skipped", ha="center", va="center",
                 transform=ax.transAxes)
@@ -175,83 +178,122 @@ def _write_metrics(metrics: dict[str, Any]) -> None:
 
 
 def run_pretrain(P: Any) -> PretrainResult:
-    """Build the embedded MLLM and pretrain it on the KB's naming and affordance questions.
+    """Build the embedded MLLM and pretrain it on the KB's naming and affordance questions, once
+    per training seed (``base.train_seeds``; :mod:`robmrag.generate.checkpoints`).
+
+    The questions are drawn once (from ``base.seed``); each seed gets its own tokenizer draw,
+    initialisation, data order and dropout, trained deterministically
+    (:func:`robmrag.generate.train.deterministic_training` with ``base.train_threads``).
 
     Args:
         P: The validated :class:`robmrag.config.Params`.
 
     Returns:
-        The log, the metrics, the checkpoint folder and the figure.
+        The first seed's log, the metrics (the first seed's, ``seeds`` per seed and
+        ``seed_summary`` across them), the first seed's checkpoint folder and the figure.
     """
     import torch
 
+    from robmrag.generate.checkpoints import pretrain_dir
     from robmrag.generate.datasets import pretrain_examples, pretrain_summary
-    from robmrag.generate.embedded import build_embedded, count_parameters
-    from robmrag.generate.mllm import resolve_device
-    from robmrag.generate.train import pretrain
 
     t_start = time.perf_counter()
     cfg = P.pretrain
     out = Path(P.base.data_dir) / "pretrain"
-    model_dir = out / "model"
     if out.exists():
         shutil.rmtree(out)
-    model_dir.mkdir(parents=True)
+    out.mkdir(parents=True)
     if P.generator.checkpoint is not None:
-        (model_dir / "SKIPPED.txt").write_text(
+        (out / "SKIPPED.txt").write_text(
             f"generator.checkpoint = {P.generator.checkpoint}: a pretrained checkpoint is used "
             "as is; the embedded model was not built.\n")
         metrics = {"skipped": True, "checkpoint": P.generator.checkpoint,
                    "profile": P.base.profile}
         _write_metrics(metrics)
-        fig = loss_figure(pd.DataFrame(), FIGURE_PATH, "pretrain: skipped")
-        return PretrainResult(pd.DataFrame(), metrics, model_dir, fig)
+        fig = loss_figure({}, FIGURE_PATH, "pretrain: skipped")
+        return PretrainResult(pd.DataFrame(), metrics, Path(P.generator.checkpoint), fig)
 
-    seed = P.base.seed * 1000 + cfg.seed
+    data_seed = P.base.seed * 1000 + cfg.seed
     kb, recs = training_records(P)
     t0 = time.perf_counter()
-    examples = pretrain_examples(kb, recs, cfg, seed=seed)
+    examples = pretrain_examples(kb, recs, cfg, seed=data_seed)
     summary = pretrain_summary(examples)
     t_data = time.perf_counter() - t0
     print(f"pretrain: {summary['n_examples']} questions from {len(recs)} train sim records "
-          f"({summary}) in {t_data:.1f}s", flush=True)
+          f"({summary}) in {t_data:.1f}s; training seeds {list(P.base.train_seeds)}", flush=True)
     (out / "data.json").write_text(json.dumps({
         **summary, "records": [r.record_id for r in recs],
         "rules": "robmrag.generate.datasets (module docstring)",
     }, indent=1) + "\n")
+    per_seed: dict[str, dict[str, Any]] = {}
+    logs: dict[int, pd.DataFrame] = {}
+    for s in P.base.train_seeds:
+        m, log = _pretrain_seed(P, int(s), examples, recs, summary, pretrain_dir(P, int(s)))
+        per_seed[str(s)] = m
+        logs[int(s)] = log
+    first = per_seed[str(P.base.train_seeds[0])]
+    finals = [m["loss_final_mean_last10pct"] for m in per_seed.values()]
+    metrics = {
+        **first, "seeds": per_seed,
+        "seed_summary": {"train_seeds": list(P.base.train_seeds),
+                         "loss_final_mean_last10pct": {"mean": float(np.mean(finals)),
+                                                       "min": float(min(finals)),
+                                                       "max": float(max(finals))}},
+        "seconds": {**first["seconds"], "data": round(t_data, 2),
+                    "total": round(time.perf_counter() - t_start, 2)},
+        "torch_threads": torch.get_num_threads(),
+    }
+    _write_metrics(metrics)
+    fig = loss_figure(logs, FIGURE_PATH,
+                      f"pretrain ({cfg.model_size}, {summary['n_examples']} questions, "
+                      f"{cfg.steps} steps x {cfg.batch_size}, seeds {list(P.base.train_seeds)})")
+    print(f"pretrain: done in {metrics['seconds']['total']:.0f}s, final loss over seeds "
+          f"{min(finals):.3f} .. {max(finals):.3f}, peak RSS {peak_rss_mib():.0f} MiB",
+          flush=True)
+    return PretrainResult(logs[int(P.base.train_seeds[0])], metrics,
+                          pretrain_dir(P, int(P.base.train_seeds[0])) / "model", fig)
 
-    t0 = time.perf_counter()
-    bundle = build_embedded(None, size=cfg.model_size, image_side=cfg.image_side,
-                            corpus_texts=tokenizer_corpus(recs, cfg.corpus_prompts, seed),
-                            vocab_size=cfg.vocab_size, seed=seed)
-    bundle.pose_head = None  # the pretrained model has never seen a pose: no head
-    dev = resolve_device(P.generator.device)
-    bundle.model = bundle.model.to(dev)
-    t_build = time.perf_counter() - t0
-    n_params = count_parameters(bundle.model)
-    print(f"pretrain: embedded model {cfg.model_size} ({n_params:,} parameters, "
-          f"{len(bundle.tokenizer)} tokens, {cfg.image_side}px images) on {dev}, "
-          f"torch threads {torch.get_num_threads()}", flush=True)
 
-    prog = Progress(cfg.steps, "pretrain steps", interval=15.0, unit="step")
+def _pretrain_seed(P: Any, seed: int, examples: Sequence[Any], recs: Sequence[Any],
+                   summary: dict[str, Any], out: Path) -> tuple[dict[str, Any], pd.DataFrame]:
+    """Build and pretrain the model of one training seed into ``out``; its metrics and log."""
+    from robmrag.generate.embedded import build_embedded, count_parameters
+    from robmrag.generate.mllm import resolve_device
+    from robmrag.generate.train import deterministic_training, pretrain
+
+    cfg = dataclasses.replace(P.pretrain, seed=seed)
+    model_dir = out / "model"
+    model_dir.mkdir(parents=True)
     t0 = time.perf_counter()
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
+    with deterministic_training(seed, P.base.train_threads):
+        bundle = build_embedded(None, size=cfg.model_size, image_side=cfg.image_side,
+                                corpus_texts=tokenizer_corpus(recs, cfg.corpus_prompts, seed),
+                                vocab_size=cfg.vocab_size, seed=seed)
+        bundle.pose_head = None  # the pretrained model has never seen a pose: no head
+        dev = resolve_device(P.generator.device)
+        bundle.model = bundle.model.to(dev)
+        t_build = time.perf_counter() - t0
+        n_params = count_parameters(bundle.model)
+        print(f"pretrain[seed {seed}]: embedded model {cfg.model_size} ({n_params:,} parameters, "
+              f"{len(bundle.tokenizer)} tokens, {cfg.image_side}px images) on {dev}, "
+              f"{P.base.train_threads} torch threads", flush=True)
+        prog = Progress(cfg.steps, f"pretrain steps (seed {seed})", interval=15.0, unit="step")
+        t0 = time.perf_counter()
         rows = pretrain(bundle, examples, cfg, log_csv=out / "log.csv",
                         on_step=lambda s, r: prog.update(extra=f"loss {r['loss']:.3f}"))
-    t_train = time.perf_counter() - t0
-
+        t_train = time.perf_counter() - t0
     t0 = time.perf_counter()
     probe = probe_qa(bundle, examples, PROBE_EXAMPLES, seed)
     t_probe = time.perf_counter() - t0
     bundle.meta = {**bundle.meta, "pretrain": {**bundle.meta.get("pretrain", {}), **summary,
-                                                "base_seed": P.base.seed}}
+                                                "base_seed": P.base.seed, "train_seed": seed}}
     bundle.save(model_dir)
     log = pd.DataFrame(rows)
     tail = log.loss.iloc[-max(1, len(log) // 10):]
     metrics = {
         "skipped": False,
         "profile": P.base.profile,
+        "train_seed": seed,
         "model": {"size": cfg.model_size, "parameters": n_params, "image_side": cfg.image_side,
                   "vocab": len(bundle.tokenizer), "device": str(dev)},
         "data": {**summary, "n_records": len(recs)},
@@ -259,19 +301,13 @@ def run_pretrain(P: Any) -> PretrainResult:
         "loss_first": float(log.loss.iloc[0]), "loss_final": float(log.loss.iloc[-1]),
         "loss_final_mean_last10pct": float(tail.mean()),
         "train_probe": probe,
-        "seconds": {"data": round(t_data, 2), "build": round(t_build, 2),
-                    "train": round(t_train, 2), "probe": round(t_probe, 2),
-                    "total": round(time.perf_counter() - t_start, 2)},
+        "seconds": {"build": round(t_build, 2), "train": round(t_train, 2),
+                    "probe": round(t_probe, 2)},
         "seconds_per_step": round(t_train / cfg.steps, 4),
         "peak_rss_mib": round(peak_rss_mib(), 1),
-        "torch_threads": torch.get_num_threads(),
+        "torch_threads": P.base.train_threads,
         "config": dataclasses.asdict(cfg),
     }
-    _write_metrics(metrics)
-    fig = loss_figure(log, FIGURE_PATH,
-                      f"pretrain ({cfg.model_size}, {summary['n_examples']} questions, "
-                      f"{cfg.steps} steps x {cfg.batch_size})")
-    print(f"pretrain: done in {metrics['seconds']['total']:.0f}s, loss "
-          f"{metrics['loss_first']:.3f} -> {metrics['loss_final_mean_last10pct']:.3f}, "
-          f"peak RSS {metrics['peak_rss_mib']:.0f} MiB", flush=True)
-    return PretrainResult(log, metrics, model_dir, fig)
+    print(f"pretrain[seed {seed}]: loss {metrics['loss_first']:.3f} -> "
+          f"{metrics['loss_final_mean_last10pct']:.3f} in {t_train:.0f}s", flush=True)
+    return metrics, log

@@ -96,13 +96,16 @@ def run_report(P: Any) -> ReportResult:
     strict = R.denominator == "strict"
     seed = P.base.seed
     paper = tables.load_paper(R.paper_results)
-    settings = {s: tables.read_rows(data / "evaluate" / s / "rows.jsonl") for s in SETTINGS}
+    from robmrag.stages.evaluate import load_setting_rows
+
+    settings = {s: load_setting_rows(data, s) for s in SETTINGS}
     settings = {s: r for s, r in settings.items() if len(r)}
     runs = [tables.load_ablation(data / "ablate" / it, it) for it in P.ablate.items]
     test_file = data / "testset" / "episodes.jsonl"
     n_test = len(test_file.read_text().splitlines()) if test_file.exists() else None
-    incomplete = {s: f"{len(r)} of {n_test} test episodes" for s, r in settings.items()
-                  if s != "local" and n_test is not None and len(r) < n_test}
+    per_run = {s: min(len(g) for _, g in tables.seed_parts(r)) for s, r in settings.items()}
+    incomplete = {s: f"{per_run[s]} of {n_test} test episodes" for s in settings
+                  if s != "local" and n_test is not None and per_run[s] < n_test}
     written: list[Path] = []
     den = ("strict denominator: every test episode, crashes and unparseable answers are failures"
            if strict else "compatible denominator: executed pulls only")
@@ -119,9 +122,16 @@ def run_report(P: Any) -> ReportResult:
     t1 = tables.table1(settings, paper, R.delta, strict, R.n_boot, seed)
     avg = tables.averages_table(settings, R.delta, strict, R.n_boot, seed, paper)
     seen_t, unseen_t = tables.format_table1(t1, "seen"), tables.format_table1(t1, "unseen")
+    def _n(r: pd.DataFrame) -> str:
+        parts = tables.seed_parts(r)
+        g = parts[0][1]
+        seeds = (f" x {len(parts)} training seeds ({', '.join(str(k) for k, _ in parts)})"
+                 if parts[0][0] is not None else "")
+        return (f"{len(g)} episodes ({int((g.split == 'seen').sum())} seen, "
+                f"{int((g.split == 'unseen').sum())} unseen){seeds}")
+
     n_line = "; ".join(
-        f"{s}: {len(r)} episodes ({int((r.split == 'seen').sum())} seen, "
-        f"{int((r.split == 'unseen').sum())} unseen)"
+        f"{s}: {_n(r)}"
         + (f", INCOMPLETE ({incomplete[s]})" if s in incomplete else "")
         for s, r in settings.items()) or "none"
     src = {f"evaluate@{s}": r for s, r in settings.items()}

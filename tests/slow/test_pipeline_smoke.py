@@ -86,20 +86,34 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
     # the MLLM: pretraining (no pose head), LoRA fine-tuning, the All and Local settings
     pre = json.loads((repo / "reports/metrics/pretrain.json").read_text())
     assert not pre["skipped"] and pre["steps"] >= 1 and pre["data"]["n_records"] >= 1, pre
-    assert (repo / "data/pretrain/model/config.json").exists()
-    assert not (repo / "data/pretrain/model/pose_head.pt").exists()
+    seeds = ["0", "1"]  # the tiny profile's base.train_seeds
+    assert sorted(pre["seeds"]) == seeds
+    for s in seeds:
+        assert (repo / f"data/pretrain/seed{s}/model/config.json").exists()
+        assert not (repo / f"data/pretrain/seed{s}/model/pose_head.pt").exists()
     fin = json.loads((repo / "reports/metrics/finetune.json").read_text())
     assert fin["data"]["n_examples"] >= 1 and fin["peak_rss_mib"] > 0, fin
-    for f in ("adapter_config.json", "pose_head.pt"):
-        assert (repo / "data/finetune/adapter" / f).exists(), f
+    for s in seeds:
+        for f in ("adapter_config.json", "pose_head.pt"):
+            assert (repo / f"data/finetune/seed{s}/adapter" / f).exists(), (s, f)
     assert (repo / "reports/figures/finetune_losses.png").stat().st_size > 10_000
     assert (repo / "reports/figures/pretrain_loss.png").stat().st_size > 5_000
     ev_all = json.loads((repo / "reports/metrics/evaluate_all.json").read_text())
     assert ev_all["n_episodes"] == testset["episodes"], ev_all
-    assert ev_all["method"] == "robmrag-mllm-lora"
-    rows = (repo / "data/evaluate/all/rows.jsonl").read_text().splitlines()[1:]
-    assert len(rows) == testset["episodes"]
-    assert all(json.loads(r).get("failure") != "crash" for r in rows), rows[:2]
+    assert ev_all["method"] == "robmrag-mllm-lora" and sorted(ev_all["seeds"]) == seeds
+    assert ev_all["over_seeds"]["0.01"]["all_sample_weighted"]["mean"] is not None
+    for s in seeds:
+        rows = (repo / f"data/evaluate/all/seed{s}/rows.jsonl").read_text().splitlines()[1:]
+        assert len(rows) == testset["episodes"]
+        assert all(json.loads(r).get("failure") != "crash" for r in rows), rows[:2]
+    # the full method of Table 2 is the zero-shot method: its rows are reused, not re-simulated
+    full = json.loads((repo / "reports/metrics/ablate_components-full.json").read_text())
+    assert full["reused_rows_of"] == {"—": "data/evaluate/zero_shot/rows.jsonl"}, full
+    assert full["n_episodes"] >= 1
+    split = json.loads((repo / "reports/metrics/split.json").read_text())
+    assert split["ok"] and split["n_test_instances"] >= 6, split
+    assert all(r["param_distance"] is None or r["param_distance"] >= split["twin_threshold"]
+               for r in split["instances"])
     # the reports name each backend's device ("auto" resolved) and time predict's parts
     assert all(d.endswith("[cpu]") for k, d in ev_all["backends"].items()
                if k.startswith("encoder_")), ev_all["backends"]

@@ -209,7 +209,8 @@ def test_one_instance_kb_drops_targets_unless_fallback() -> None:
 
 def _params(data_dir: Path) -> Any:
     return params_from_dict({
-        "base": {"profile": "unit", "seed": 0, "workers": 1, "data_dir": str(data_dir)},
+        "base": {"profile": "unit", "seed": 0, "workers": 1, "data_dir": str(data_dir),
+                 "train_seeds": [0, 1], "train_threads": 1},
         "generator": {"checkpoint": None, "device": "cpu", "dtype": "float32",
                       "max_new_tokens": 4},
         "pretrain": {"model_size": "xs", "image_side": 56, "corpus_prompts": 8, "steps": 3,
@@ -234,14 +235,18 @@ def test_pretrain_and_finetune_stages_end_to_end(tmp_path: Path,
     monkeypatch.chdir(tmp_path)
     P = _params(tmp_path / "data")
     pre = run_pretrain(P)
-    model = tmp_path / "data/pretrain/model"
+    model = tmp_path / "data/pretrain/seed0/model"
     assert (model / "config.json").is_file() and not (model / "pose_head.pt").exists()
+    assert (tmp_path / "data/pretrain/seed1/model/config.json").is_file()
     m = json.loads(Path("reports/metrics/pretrain.json").read_text())
     assert m["data"]["n_records"] == 6 and m["steps"] == 3 and m["peak_rss_mib"] > 0
+    assert sorted(m["seeds"]) == ["0", "1"] and m["seeds"]["1"]["train_seed"] == 1
+    assert m["seeds"]["0"]["loss_first"] != m["seeds"]["1"]["loss_first"]  # other inits
     assert len(pre.log) == 3 and Path("reports/figures/pretrain_loss.png").stat().st_size > 1000
 
     fin = run_finetune(P)
-    adapter = tmp_path / "data/finetune/adapter"
+    adapter = tmp_path / "data/finetune/seed0/adapter"
+    assert (tmp_path / "data/finetune/seed1/adapter/adapter_config.json").is_file()
     assert (adapter / "adapter_config.json").is_file() and (adapter / "pose_head.pt").is_file()
     m = json.loads(Path("reports/metrics/finetune.json").read_text())
     assert m["data"]["n_examples"] == 6 and m["data"]["n_dropped_targets"] == 0
@@ -254,9 +259,40 @@ def test_pretrain_and_finetune_stages_end_to_end(tmp_path: Path,
     assert bundle.pose_head is not None and bundle.image_side == 56
     spec = method_for(P, "all")
     assert Path(spec.checkpoint or "") == model and Path(spec.adapter or "") == adapter
+    s1 = method_for(P, "all", 1)
+    assert s1.checkpoint.endswith("pretrain/seed1/model") and s1.adapter.endswith(
+        "finetune/seed1/adapter")
     fp = model_fingerprint(P, spec)
     (adapter / "pose_head.pt").write_bytes(b"changed")
     assert model_fingerprint(P, spec) != fp  # a retrained adapter is evaluated afresh
     zs = method_for(dataclasses.replace(
         P, evaluate=dataclasses.replace(P.evaluate, zero_shot_generator="mllm")), "zero_shot")
     assert zs.generator == "mllm" and Path(zs.checkpoint or "") == model and zs.adapter is None
+
+
+def test_training_is_deterministic_for_a_seed_and_thread_count(tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    """Pretraining twice with the same seed and thread count gives the same weights, bit for
+    bit (deterministic algorithms, seeded data order); another seed gives other weights."""
+    import torch
+
+    import robmrag.stages.pretrain as pt
+    from robmrag.generate.mllm import load_mllm
+    from robmrag.stages import run_pretrain
+
+    kb, lib = _kb()
+    monkeypatch.setattr(pt, "training_records", lambda P: (kb, train_sim_records(kb, lib)))
+    weights = []
+    for run in ("a", "b"):
+        monkeypatch.chdir(tmp_path)
+        P = _params(tmp_path / run / "data")
+        run_pretrain(P)
+        weights.append({s: load_mllm(tmp_path / run / f"data/pretrain/seed{s}/model",
+                                     device="cpu", dtype="float32").model.state_dict()
+                        for s in (0, 1)})
+    for s in (0, 1):
+        a, b = weights[0][s], weights[1][s]
+        assert a.keys() == b.keys()
+        assert all(torch.equal(a[k], b[k]) for k in a), f"seed {s} is not reproducible"
+    assert any(not torch.equal(weights[0][0][k], weights[0][1][k]) for k in weights[0][0])

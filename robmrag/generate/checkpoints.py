@@ -1,0 +1,62 @@
+"""Where the trained generator of each training seed lives: the one place that resolves it.
+
+Every trained setting is trained once per seed of ``base.train_seeds`` (pretraining and LoRA
+fine-tuning of seed ``s`` both use ``s``), because another machine, thread count or GPU will not
+reproduce the bits of one run; reports give the mean and the spread over the seeds.
+
+- the pretrained model of seed ``s``: ``generator.checkpoint`` when it is given (a real
+  Qwen2-VL-class checkpoint, used as is for every seed), else the pretrain stage's
+  ``<data_dir>/pretrain/seed<s>/model``;
+- its LoRA adapter and pose head: ``generator.adapter`` when given, else the finetune stage's
+  ``<data_dir>/finetune/seed<s>/adapter``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+def seed_dir(root: str | Path, seed: int) -> Path:
+    """``<root>/seed<seed>``."""
+    return Path(root) / f"seed{int(seed)}"
+
+
+def pretrain_dir(P: Any, seed: int) -> Path:
+    """The pretrain stage's output folder of ``seed``."""
+    return seed_dir(Path(P.base.data_dir) / "pretrain", seed)
+
+
+def finetune_dir(P: Any, seed: int) -> Path:
+    """The finetune stage's output folder of ``seed``."""
+    return seed_dir(Path(P.base.data_dir) / "finetune", seed)
+
+
+def base_checkpoint(P: Any, seed: int, what: str = "the MLLM") -> Path:
+    """The checkpoint the generator of ``seed`` starts from (see the module docstring).
+
+    Raises:
+        FileNotFoundError: Neither ``generator.checkpoint`` nor a pretrained model of ``seed``.
+    """
+    gen = getattr(P, "generator", None)
+    if gen is not None and gen.checkpoint is not None:
+        return Path(gen.checkpoint)
+    p = pretrain_dir(P, seed) / "model"
+    if not (p / "config.json").is_file():
+        raise FileNotFoundError(f"{what}: no pretrained model of training seed {seed} at {p}: "
+                                "run the pretrain stage first (dvc repro pretrain)")
+    return p
+
+
+def adapter(P: Any, seed: int, what: str = "the MLLM") -> Path:
+    """The LoRA adapter (and pose head) of ``seed`` (see the module docstring).
+
+    Raises:
+        FileNotFoundError: Neither ``generator.adapter`` nor a fine-tuned adapter of ``seed``.
+    """
+    gen = getattr(P, "generator", None)
+    p = Path(gen.adapter) if gen is not None and gen.adapter else finetune_dir(P, seed) / "adapter"
+    if not (p / "adapter_config.json").is_file():
+        raise FileNotFoundError(f"{what}: no fine-tuned adapter of training seed {seed} at {p}: "
+                                "run the finetune stage first (dvc repro finetune)")
+    return p
