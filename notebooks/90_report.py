@@ -50,16 +50,28 @@ compact(result.table1_unseen)
 
 # %% [markdown]
 # ## Table 1 · averages: category-averaged (the paper's AVG) and sample-weighted (the released
-# scripts), stratified bootstrap 95% intervals
+# scripts), instance-clustered bootstrap 95% intervals; trained settings per training seed and
+# their mean (lo / hi: the lowest and highest seed)
 
 # %%
 result.averages
 
 # %% [markdown]
-# ## Table 2 · ablations: components (zero-shot) and generator backbones
+# ## Table 2 · ablations: components (zero-shot) and generator backbones, with the paired
+# difference against the full method on the same episodes (clustered bootstrap 95%, McNemar p,
+# the smallest detectable difference)
 
 # %%
 compact(result.table2)
+
+# %% [markdown]
+# ## Why episodes failed (% of episodes; `wrong_part`: the contact was on another part than the
+# instructed one; `slipped`: the suction cup let go) and the ASR at every delta
+
+# %%
+display(result.failures)
+display(result.deltas)
+display(Markdown(result.detectable))
 
 # %% [markdown]
 # ## The top-n and K sweeps (test seen split)

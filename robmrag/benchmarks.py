@@ -194,17 +194,15 @@ def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, wor
                 row["acceptance_rate"])
     res.pop("rows", None)
     per = res["per_category"]
-    key = f"{min(P.rollout.deltas):g}"
     acc_key = "testset_acceptance" if source == "testset" else "oracle_accept_rate"
     acc = [v.get(acc_key, 0.0) for v in per.values()]
-    orc = [v.get("oracle_success", {}).get(key, 0.0) for v in per.values()]
-    nai = [v.get("naive_success", {}).get(key, 0.0) for v in per.values()]
-    res["summary"] = {
-        "categories": len(per),
-        f"mean_{acc_key}": float(np.mean(acc)) if acc else 0.0,
-        f"mean_oracle_success@{key}": float(np.mean(orc)) if orc else 0.0,
-        f"mean_naive_success@{key}": float(np.mean(nai)) if nai else 0.0,
-    }
+    res["summary"] = {"categories": len(per),
+                      f"mean_{acc_key}": float(np.mean(acc)) if acc else 0.0}
+    for d in P.rollout.deltas:
+        key = f"{d:g}"
+        for pol in ("oracle", "naive"):
+            v = [c.get(f"{pol}_success", {}).get(key, 0.0) for c in per.values()]
+            res["summary"][f"mean_{pol}_success@{key}"] = float(np.mean(v)) if v else 0.0
     return res
 
 

@@ -490,6 +490,74 @@ def sweep_table(runs: Sequence[AblationRun], delta: float, strict: bool = True,
     return df.sort_values(["group", "value"], ascending=[False, True]).reset_index(drop=True)
 
 
+# ----------------------------------------------------------------------------------- outcomes
+def failure_table(settings: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """Why episodes failed, per setting: the share (%) of episodes of each outcome (``success``
+    or a failure reason of :data:`robmrag.sim.success.FAILURE_REASONS`), averaged over training
+    seeds, and ``n`` episodes per run."""
+    from robmrag.sim.success import FAILURE_REASONS
+
+    order = ["success", *FAILURE_REASONS, "timeout", "crashed"]
+    recs = []
+    for setting, rows in settings.items():
+        if rows is None or not len(rows) or "failure" not in rows:
+            continue
+        parts = seed_parts(rows)
+        shares: dict[str, list[float]] = {}
+        for _, r in parts:
+            vc = r.failure.fillna("success").value_counts()
+            for k in set(vc.index) | set(shares):
+                shares.setdefault(str(k), []).append(100.0 * float(vc.get(k, 0)) / len(r))
+        rec = {"setting": setting, "n": len(parts[0][1]),
+               "seeds": len(parts) if parts[0][0] is not None else "—"}
+        rec.update({k: _mean(v) for k, v in shares.items()})
+        recs.append(rec)
+    df = pd.DataFrame(recs)
+    cols = ["setting", "n", "seeds"] + [c for c in order if c in df] + sorted(
+        c for c in df if c not in order and c not in ("setting", "n", "seeds"))
+    return df.reindex(columns=cols).fillna(0.0) if len(df) else df
+
+
+def delta_table(settings: Mapping[str, pd.DataFrame], deltas: Sequence[float],
+                strict: bool = True) -> pd.DataFrame:
+    """ASR (%) at every delta, per setting and split (sample-weighted, mean over training
+    seeds): how much of the success is a part that moved by more than each threshold."""
+    recs = []
+    for setting, rows in settings.items():
+        if rows is None or not len(rows):
+            continue
+        parts = seed_parts(rows)
+        for split in ("seen", "unseen", "all"):
+            rec: dict[str, Any] = {"setting": setting, "split": split}
+            for d in deltas:
+                col = success_column(d)
+                vals = []
+                for _, r in parts:
+                    r = _executed(r, strict)
+                    if split != "all":
+                        r = r[r.split == split]
+                    if len(r) and col in r:
+                        vals.append(100.0 * float(r[col].mean()))
+                rec[f"ASR % at delta {d:g}"] = _mean(vals)
+            rec["n"] = int((parts[0][1].split == split).sum()) if split != "all" else len(
+                parts[0][1])
+            recs.append(rec)
+    return pd.DataFrame(recs)
+
+
+def detectable_effect(t2: pd.DataFrame, sweeps: pd.DataFrame) -> dict[str, float]:
+    """The smallest difference (pp) the ablations can detect: the median and range of the
+    measured rows' MDE in Table 2 and in the sweeps."""
+    out: dict[str, float] = {}
+    for name, col in (("table2", t2.get("MDE (pp)")), ("sweeps", sweeps.get("MDE (pp)"))):
+        v = [float(x) for x in (col if col is not None else []) if x == x]
+        if v:
+            v.sort()
+            out[f"{name}_median"] = v[len(v) // 2]
+            out[f"{name}_min"], out[f"{name}_max"] = v[0], v[-1]
+    return out
+
+
 # ----------------------------------------------------------------------------------- backends
 def backends_table(sources: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """Every distinct backend (slot, description) and the runs that used it."""

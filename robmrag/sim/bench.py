@@ -1,9 +1,10 @@
 """Simulator benchmark: episode cost in a long-lived worker vs a fresh process, pool throughput,
 and (given assets of several categories) per-category oracle acceptance and naive-policy success.
 
-Every timed episode is a full released-protocol episode: build the scene, settle, render the
-observation, the oracle action (affordance + GT normal), the straight pull (10k steps at
-dt 1/500 by default) and the final render.
+Every timed episode is a full episode of the protocol: build the scene, settle, render the
+observation, one pull of the first oracle of ``episodes.oracles`` on the instructed part (the
+released affordance + GT-normal action), the pull with the bounded gripper (10k steps at dt 1/500
+by default) and the final render.
 """
 
 from __future__ import annotations
@@ -75,7 +76,8 @@ def _run_one(item: Item, policy: str) -> dict:
     scene_cfg, rcfg, scfg = _CFGS
     t0 = time.perf_counter()
     if policy == "oracle":
-        acc = accept_episode(_WORLD, asset, ep, scfg, rcfg)
+        # one pull of the released oracle on the episode's instructed part (the unit of cost)
+        acc = accept_episode(_WORLD, asset, ep, scfg, rcfg, oracles=scfg.oracles[:1])
         out, ok = acc.outcome, acc.accepted
     else:
         rng = np.random.default_rng(ep.seed + 104729)

@@ -48,6 +48,9 @@ class ReportResult:
         averages: Averages both ways with intervals (display strings).
         table2: Table 2 for display (:func:`robmrag.report.tables.format_table2`).
         sweeps: The sweep rows (display strings).
+        failures: Why episodes failed, per setting (% of episodes).
+        deltas: ASR at every delta, per setting and split.
+        detectable: The smallest difference the ablations can detect (a sentence).
         backends: Every backend and which runs used it.
         references: Reference sources per run (which KB source gave the reference).
         figure: The top-n / K figure.
@@ -65,6 +68,9 @@ class ReportResult:
     backends: pd.DataFrame
     references: pd.DataFrame
     figure: Path
+    failures: pd.DataFrame = field(default_factory=pd.DataFrame)
+    deltas: pd.DataFrame = field(default_factory=pd.DataFrame)
+    detectable: str = ""
     qualitative: list[Path] = field(default_factory=list)
     written: list[Path] = field(default_factory=list)
 
@@ -197,6 +203,21 @@ def run_report(P: Any) -> ReportResult:
     _write(TABLES / "sweeps.tex", tables.to_latex(sw, cap3, "tab:sweeps", index=False), written)
     _write(TABLES / "sweeps.csv", sw.to_csv(index=False), written)
 
+    # ---- outcomes: failure reasons, every delta, the detectable effect
+    fails = tables.failure_table(settings)
+    found = sorted({float(c.split("@", 1)[1]) for r in settings.values() for c in r.columns
+                    if c.startswith("success@")})
+    deltas_t = tables.delta_table(settings, found, strict)
+    mde = tables.detectable_effect(t2, sw)
+    mde_line = ("Smallest difference the ablations can detect (80% power, 5% level, from the "
+                "paired clustered bootstrap): " + ", ".join(
+                    f"{k.replace('_', ' ')} {v:.1f} pp" for k, v in mde.items()) + "."
+                if mde else "No paired differences (the full method or its rows are missing).")
+    _write(TABLES / "outcomes.md", "# Outcomes\n\n## Why episodes failed (% of episodes)\n\n"
+           + tables.to_markdown(fails, index=False) + "\n\n## ASR at every delta\n\n"
+           + tables.to_markdown(deltas_t, index=False) + f"\n\n{mde_line}\n", written)
+    _write(TABLES / "failures.csv", fails.to_csv(index=False), written)
+
     # ---- backends, references, metrics
     allsrc = {**src, **{f"ablate@{r.item}": r.rows for r in runs}}
     backends = tables.backends_table(allsrc)
@@ -210,11 +231,16 @@ def run_report(P: Any) -> ReportResult:
         "ablations": {r.item: None if not len(r.rows) else round(
             float(r.rows[f"success@{R.delta:g}"].mean() * 100), 4) for r in runs},
         "skipped": {r.item: r.summary.get("skipped") for r in runs if not len(r.rows)},
+        "failures_pct": {str(r["setting"]): {k: round(float(v), 3) for k, v in r.items()
+                                             if k not in ("setting", "n", "seeds")}
+                         for _, r in fails.iterrows()},
+        "detectable_effect_pp": {k: round(v, 3) for k, v in mde.items()},
     }
     mpath = Path("reports/metrics/report.json")
     _write(mpath, json.dumps(headline, indent=2, sort_keys=True) + "\n", written)
     return ReportResult(header=header, table1=t1, table1_seen=seen_t, table1_unseen=unseen_t,
                         averages=tables.display_frame(avg), table2=t2_show,
-                        sweeps=tables.display_frame(sw),
+                        sweeps=tables.display_frame(sw), failures=tables.display_frame(fails),
+                        deltas=tables.display_frame(deltas_t), detectable=mde_line,
                         backends=backends, references=refs,
                         figure=fig, qualitative=qualitative_figures(), written=written)
