@@ -79,6 +79,11 @@ def _with_physics(category: str, model: ObjectModel, rng: np.random.Generator) -
     params = dict(model.params)
     params["physics"] = {name: {"mass_kg": ph.mass, "drag_ns_per_m": ph.drag, "lever": round(lev, 5)}
                          for name, (ph, lev) in drawn.items()}
+    # generic shape descriptors beside the generator's own parameters (what the split report's
+    # distance compares): the closed extents and the movable structure
+    lo, hi = robot.aabb()
+    params["extent"] = [round(float(x), 4) for x in hi - lo]
+    params["structure"] = sorted(f"{p.semantic}:{joints[p.joint].type}" for p in model.parts)
     return ObjectModel(robot, model.semantics, model.parts, params)
 
 

@@ -529,7 +529,8 @@ def trash_can(rng: np.random.Generator, family: str) -> ObjectModel:
         shapes.append(box((0.06, r * 0.5, 0.06), (r + 0.03, 0, H - 0.04), name="hinge_block", rgba=contrast(body_rgba, 0.2)))
         body = a.body(shapes)
         lid_on_top(a, body, x0=-r - 0.01, x1=r + 0.01, W=2 * r + 0.02, z=H, t=u(rng, 0.03, 0.06), rgba=lid_rgba, upper=u(rng, 1.4, 1.9), shape="cylinder", handle=choice(rng, ["tab", "none"]))
-    return a.build({"family": family, "width": W, "depth": D, "height": H})
+    return a.build({"family": family, "width": W, "depth": D, "height": H,
+                    "body": "round" if kind == "round_lid" else "box"})
 
 
 @register_generator("Toilet", ("tank_round", "tank_elongated", "tankless"))

@@ -146,7 +146,8 @@ def bottle(rng: np.random.Generator, family: str) -> ObjectModel:
     # the cap screws over the neck: its lower 60% overlaps it (parent and child do not collide)
     a.part(body, [cylinder(rc, hc, (0, 0, hc / 2), name="cap", rgba=cap_rgba)], semantic="cap", joint_type="prismatic",
            xyz=(0.0, 0.0, z_top - 0.6 * hc + GAP), axis=(0.0, 0.0, 1.0), upper=round(0.6 * hc + u(rng, 0.1, 0.2), 4))
-    return a.build({"family": family, "radius": r, "height": H, "neck_radius": rn, "cap_height": hc})
+    return a.build({"family": family, "radius": r, "height": H, "neck_radius": rn, "cap_height": hc,
+                    "body": "square" if square else "round"})
 
 
 @register_generator("KitchenPot", ("two_handles", "long_handle", "stock_pot"))
@@ -176,7 +177,7 @@ def kitchen_pot(rng: np.random.Generator, family: str) -> ObjectModel:
         lid += [box((0.03, 0.04, 0.05), (0, sy, tl + 0.025), name="handle", rgba=hr) for sy in (-0.08, 0.08)]
         lid.append(box((0.05, 0.22, 0.03), (0, 0, tl + 0.065), name="handle", rgba=hr))
     a.part(body, lid, semantic="lid", joint_type="prismatic", xyz=(0.0, 0.0, H + GAP), axis=(0.0, 0.0, 1.0), upper=u(rng, 0.2, 0.35))
-    return a.build({"family": family, "radius": r, "height": H})
+    return a.build({"family": family, "radius": r, "height": H, "handles": kind})
 
 
 @register_generator("Kettle", ("electric", "stovetop", "tall_electric"))
@@ -203,7 +204,8 @@ def kettle(rng: np.random.Generator, family: str) -> ObjectModel:
     lid_rgba = rgba if rng.random() < 0.6 else hcol
     lid_on_top(a, body, x0=-lr, x1=lr, W=2 * lr, z=z0 + H, t=u(rng, 0.03, 0.05), rgba=lid_rgba, upper=u(rng, 1.2, 1.7),
                shape="cylinder", handle=choice(rng, ["tab", "tab", "none"]), handle_rgba=hcol)
-    return a.build({"family": family, "radius": r, "height": H, "lid_radius": lr})
+    return a.build({"family": family, "radius": r, "height": H, "lid_radius": lr,
+                    "base_plate": electric})
 
 
 @register_generator("Dispenser", ("round_pump", "square_pump", "flip_lid"))
@@ -233,7 +235,8 @@ def dispenser(rng: np.random.Generator, family: str) -> ObjectModel:
     else:
         lid_on_top(a, body, x0=-rn - 0.03, x1=rn + 0.03, W=2 * rn + 0.06, z=H + hn, t=u(rng, 0.04, 0.06), rgba=pump_rgba,
                    upper=u(rng, 1.6, 2.2), shape="cylinder", handle="tab")
-    return a.build({"family": family, "radius": r, "height": H})
+    return a.build({"family": family, "radius": r, "height": H,
+                    "body": "square" if square else "round"})
 
 
 @register_generator("Faucet", ("single_lever", "single_lever_swivel", "two_handles"))
