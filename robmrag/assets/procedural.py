@@ -79,12 +79,42 @@ def _with_physics(category: str, model: ObjectModel, rng: np.random.Generator) -
     params = dict(model.params)
     params["physics"] = {name: {"mass_kg": ph.mass, "drag_ns_per_m": ph.drag, "lever": round(lev, 5)}
                          for name, (ph, lev) in drawn.items()}
-    # generic shape descriptors beside the generator's own parameters (what the split report's
-    # distance compares): the closed extents and the movable structure
-    lo, hi = robot.aabb()
-    params["extent"] = [round(float(x), 4) for x in hi - lo]
-    params["structure"] = sorted(f"{p.semantic}:{joints[p.joint].type}" for p in model.parts)
+    params.update(shape_descriptors(robot, model.parts))
     return ObjectModel(robot, model.semantics, model.parts, params)
+
+
+def shape_descriptors(robot, parts) -> dict:
+    """Generic descriptors of an object's shape beside its generator's own parameters (what the
+    split report's distance compares, :mod:`robmrag.assets.similarity`): the closed extents, the
+    movable structure (``semantic:joint type`` of each part) and the layout of its parts (each
+    part's box centre and size in units of the object's box, parts ordered by semantic, then top
+    to bottom and left to right), so that two families with the same parameters but their parts
+    elsewhere (a row of drawers under a tabletop, a pedestal of drawers) differ."""
+    lo, hi = robot.aabb()
+    ext = np.maximum(hi - lo, 1e-9)
+    joints = {j.name: j for j in robot.joints}
+    poses = robot.link_poses()
+    boxes = []
+    for p in parts:
+        link = robot.link(p.link)
+        plo, phi = np.full(3, np.inf), np.full(3, -np.inf)
+        for sh in link.shapes:
+            if sh.kind == "mesh":
+                continue
+            from robmrag.assets.urdf import transform
+
+            T = poses[p.link] @ transform(sh.xyz, sh.rpy)
+            h = sh.half_extents_world(T[:3, :3])
+            plo, phi = np.minimum(plo, T[:3, 3] - h), np.maximum(phi, T[:3, 3] + h)
+        if not np.all(np.isfinite(plo)):
+            continue
+        c, size = ((plo + phi) / 2 - lo) / ext, (phi - plo) / ext
+        boxes.append((p.semantic, -round(float(c[2]), 3), -round(float(c[1]), 3), c, size))
+    boxes.sort(key=lambda b: b[:3])
+    layout = [round(float(v), 4) for *_, c, size in boxes for v in (*c, *size)]
+    return {"extent": [round(float(x), 4) for x in hi - lo],
+            "structure": sorted(f"{p.semantic}:{joints[p.joint].type}" for p in parts),
+            "part_layout": layout}
 
 
 def generate_asset(category: str, instance_id: str, seed: int, out_dir: str | Path,

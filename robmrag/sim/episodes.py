@@ -163,8 +163,9 @@ class Acceptance:
         action: The last oracle action (``None`` if no pixel qualified).
         outcome: The last pull's outcome.
         trials: Pulls run.
-        reason: Why it was rejected (``None`` if accepted): ``no_visible_part`` or the failure
-            of the last oracle's pull (``no_pixel`` when it found no pixel).
+        reason: Why it was rejected (``None`` if accepted): ``no_visible_part``, or the failure
+            of the last oracle's pull (``no_pixel`` when it found no pixel;
+            ``below_acceptance`` when the part moved, but less than the acceptance test asks).
         tries: One ``{"oracle", "failure", "dq"}`` per pull run.
         observation: The first observation.
         final_rgb: The frame after the last pull (``None`` unless the rollout rendered it).
@@ -243,6 +244,7 @@ def accept_episode(
     if action is not None:
         px = (int(round(action.contact_px[0])), int(round(action.contact_px[1])))
         ep = dataclasses.replace(ep, oracle_pixel=px, oracle=name)
-    reason = tries[-1]["failure"] or "rejected"
+    # no failure at the loosest delta, yet not the acceptance test: it moved, but too little
+    reason = tries[-1]["failure"] or "below_acceptance"
     return Acceptance(False, ep, action, res.outcome, len(tries), reason, tries, obs,
                       res.final_rgb)
