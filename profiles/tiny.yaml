@@ -3,7 +3,7 @@
 
 # Shared by every stage. Every trained setting runs once per training seed (base.train_seeds).
 base: {profile: tiny, seed: 0, workers: 1, data_dir: data, backend: process, ray_address: null,
-  train_seeds: [0, 1], train_threads: 2}
+  train_seeds: [0, 1], train_threads: 2, task_timeout_s: 120.0, task_retries: 2}
 
 # Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder. split: disjoint holds
 # whole structural families of a seen category out of training (robmrag/assets/library.py).

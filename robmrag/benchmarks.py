@@ -206,6 +206,88 @@ def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, wor
     return res
 
 
+def bench_faults_cli(params_file: str = "params.yaml", n_per_category: int = 8,
+                     workers: int = 2, kill_every_s: float = 6.0, seed: int = 0,
+                     metrics: str | Path = "reports/metrics/bench_faults.json") -> dict:
+    """``robmrag bench faults``: a soak run of the worker pool under fire.
+
+    Runs ``n_per_category`` frozen test episodes per category (the released oracle's pull, as
+    ``bench sim`` times them) on ``workers`` long-lived workers twice: undisturbed, then while a
+    thread SIGKILLs a random worker every ``kill_every_s`` seconds. Reports the episodes, kills,
+    retries, episodes lost (must be 0), whether every row equals the undisturbed run's, and the
+    throughput ratio. Written to ``metrics``.
+    """
+    import os
+    import random
+    import signal
+    import threading
+    import time
+
+    from robmrag.config import load_params
+    from robmrag.parallel import WorkerPool
+    from robmrag.sim.bench import _init_worker, _map_worker
+
+    _, P = load_params(params_file)
+    cfgs = (P.scene, P.rollout, P.episodes)
+    with tempfile.TemporaryDirectory() as tmp:
+        items, source = _bench_items(P, n_per_category, Path(tmp))
+    tasks = [(it, "oracle") for it in items]
+
+    def keep(r: dict) -> tuple:
+        return (r["episode_id"], r["failure"], tuple(sorted(r["success"].items())),
+                round(float(r["dq"]), 9))
+
+    def run(killer: bool) -> tuple[dict, float, int, object]:
+        rows: dict[str, dict] = {}
+        kills = 0
+        with WorkerPool(_map_worker, workers, _init_worker, (cfgs, 1, None, None),
+                        task_timeout=P.base.task_timeout_s, max_retries=P.base.task_retries,
+                        on_failure=lambda t, f: {"episode_id": t[0][1].episode_id,
+                                                 "failure": f.kind, "success": {}, "dq": 0.0},
+                        ) as pool:
+            stop = threading.Event()
+
+            def shoot() -> None:
+                nonlocal kills
+                rng = random.Random(seed)
+                while not stop.wait(kill_every_s):
+                    pids = pool.worker_pids()
+                    if pids:
+                        os.kill(rng.choice(pids), signal.SIGKILL)
+                        kills += 1
+
+            t0 = time.perf_counter()
+            th = threading.Thread(target=shoot, daemon=True)
+            if killer:
+                th.start()
+            for _, r in pool.imap(tasks, label=f"faults bench ({'killing' if killer else 'calm'})",
+                                  unit="episode"):
+                rows.setdefault(r["episode_id"], r)
+            wall = time.perf_counter() - t0
+            stop.set()
+            faults = pool.faults
+        return rows, wall, kills, faults
+
+    calm, calm_wall, _, _ = run(False)
+    shot, shot_wall, kills, faults = run(True)
+    lost = sorted(set(calm) - set(shot))
+    same = sum(keep(calm[k]) == keep(shot[k]) for k in calm if k in shot)
+    res = {
+        "episodes": len(tasks), "episodes_from": source, "workers": workers,
+        "kill_every_s": kill_every_s, "kills": kills, "retries": faults.retries,
+        "worker_deaths": faults.worker_deaths, "restarts": faults.restarts,
+        "crashed_rows": faults.crashed, "timeout_rows": faults.timeouts,
+        "lost_rows": len(lost), "rows_identical_to_undisturbed": same,
+        "all_rows_identical": same == len(calm) and not lost,
+        "undisturbed_episodes_per_s": len(tasks) / calm_wall,
+        "under_fire_episodes_per_s": len(tasks) / shot_wall,
+        "throughput_ratio": calm_wall / shot_wall,
+        "host": {"cpus": os.cpu_count()}, "profile": P.base.profile,
+    }
+    _write_json(res, metrics)
+    return res
+
+
 def bench_refine_cli(threads: int = 1) -> dict:
     """``robmrag bench refine``: CPU cost of 3D-aware refinement on a synthetic cabinet.
 

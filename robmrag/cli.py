@@ -1,7 +1,8 @@
 """The ``robmrag`` command line.
 
 - ``robmrag stage STAGE``: run one pipeline stage's notebook (what ``dvc repro`` calls).
-- ``robmrag bench [sim|retrieval|refine]``: one JSON line per bench (all three by default).
+- ``robmrag bench [sim|retrieval|refine|scaling|faults]``: one JSON line per bench (the first
+  three by default); ``faults`` is a soak run that kills workers while episodes run.
 - ``robmrag categories``: the 30 categories and their split.
 """
 
@@ -40,6 +41,12 @@ def _cmd_bench(args: argparse.Namespace) -> None:
 
             result = bench_sim_cli(params_file=args.params, n_per_category=args.n,
                                    workers=args.workers, fresh=args.fresh)
+        elif what == "faults":
+            from robmrag.benchmarks import bench_faults_cli
+
+            result = bench_faults_cli(params_file=args.params, n_per_category=args.n,
+                                      workers=args.workers, kill_every_s=args.kill_every,
+                                      **{k: v for k, v in paths.items() if k == "metrics"})
         elif what == "retrieval":
             from robmrag.benchmarks import bench_retrieval_cli
 
@@ -62,7 +69,7 @@ def main(argv: list[str] | None = None) -> None:
     ca = sub.add_parser("categories", help="list the 30 categories")
     ca.set_defaults(func=_cmd_categories)
     be = sub.add_parser("bench", help="benchmarks; each prints one JSON line")
-    be.add_argument("what", nargs="?", default="all", choices=["all", "sim", "retrieval", "refine", "scaling"])
+    be.add_argument("what", nargs="?", default="all", choices=["all", "sim", "retrieval", "refine", "scaling", "faults"])
     be.add_argument("--params", default="params.yaml")
     be.add_argument("--n", type=int, default=4, help="episodes per category")
     be.add_argument("--workers", type=int, default=2)
@@ -70,6 +77,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="episodes to time as a fresh process each (the released harness)")
     be.add_argument("--workers-list", type=int, nargs="+", default=[1, 2],
                     help="worker counts of 'scaling' (episodes/s against workers)")
+    be.add_argument("--kill-every", type=float, default=6.0,
+                    help="'faults': seconds between worker kills")
     be.add_argument("--figure", default=None,
                     help="where 'scaling' / 'retrieval' draw their figure (default "
                          "reports/figures/sim_scaling.png / retrieval_scaling.png)")

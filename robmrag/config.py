@@ -43,6 +43,12 @@ class BaseConfig:
         train_threads: Torch threads of training. Training is deterministic for a given seed and
             thread count (deterministic algorithms, seeded data order); another count, machine
             or a GPU may change the bits, hence the seeds.
+        task_timeout_s: A simulation task (a test-set or KB trial, an evaluation episode) that
+            runs longer than this ends its worker and is retried once, then recorded as
+            ``timeout`` (:mod:`robmrag.parallel`). 120 s is about 80 times a median episode on
+            2 cores and well above a fresh worker's first picture (up to about 20 s on lavapipe).
+        task_retries: A task whose worker process dies is retried this many times on a fresh
+            worker, then recorded as ``crashed`` with the worker's exit code or signal.
     """
 
     profile: str = "small"
@@ -53,6 +59,8 @@ class BaseConfig:
     ray_address: str | None = None
     train_seeds: tuple[int, ...] = (0, 1, 2)
     train_threads: int = 2
+    task_timeout_s: float = 120.0
+    task_retries: int = 2
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -65,6 +73,12 @@ class BaseConfig:
         if isinstance(self.train_threads, bool) or not isinstance(self.train_threads, int) \
                 or self.train_threads < 1:
             raise ConfigError("base.train_threads", "an integer >= 1", got=self.train_threads)
+        if not (isinstance(self.task_timeout_s, int | float) and self.task_timeout_s > 0):
+            raise ConfigError("base.task_timeout_s", "a number of seconds > 0",
+                              got=self.task_timeout_s)
+        if isinstance(self.task_retries, bool) or not isinstance(self.task_retries, int) \
+                or self.task_retries < 0:
+            raise ConfigError("base.task_retries", "an integer >= 0", got=self.task_retries)
         if self.backend not in ("process", "ray"):
             raise ConfigError("base.backend", "one of process, ray", got=self.backend)
 

@@ -17,14 +17,31 @@ Backends (``base.backend``):
   (and shut down after it). Ray is an optional extra (``pip install -e .[ray]``); on a cluster
   every node needs this package installed (the task function is shipped by reference) and the
   data folder on a shared path.
+
+**A run survives its workers.** A worker process that dies (a native crash of PhysX or Vulkan, an
+``os._exit``, a kill) breaks ``concurrent.futures``' pool (``BrokenProcessPool``) or Ray's actor
+(``RayActorError``); a task running past ``task_timeout`` seconds (from its submission; a fresh
+worker's start-up included) ends its worker. Either way the pool starts new workers (their
+initializer runs again) and retries the task: after a crash that several tasks were in flight
+for, those tasks are run one at a time until the one that kills its worker is known. A task
+that killed its worker ``1 + max_retries`` times comes back as a :class:`TaskFailure`
+(``crashed``, with the exit code or signal), one that timed out twice as ``timeout``; the caller's
+``on_failure`` turns it into a failed row and the stage goes on. Every other result comes once,
+and equals an undisturbed run's. The progress line counts retries, crashes and timeouts.
 """
 
 from __future__ import annotations
 
+import collections
 import multiprocessing as mp
 import os
+import signal
 import sys
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 from robmrag.progress import Progress
@@ -53,10 +70,14 @@ def cap_threads(n: int) -> None:
         pass
 
 
+_STARTED: Any = None
+
+
 def _init_worker(fn: Callable[[Any], Any], initializer: Callable[..., None] | None,
-                 initargs: tuple, threads: int | None = None) -> None:
-    global _WORKER_FN
+                 initargs: tuple, threads: int | None = None, started: Any = None) -> None:
+    global _WORKER_FN, _STARTED
     _WORKER_FN = fn
+    _STARTED = started
     if threads is not None:
         cap_threads(threads)
     if initializer is not None:
@@ -66,11 +87,70 @@ def _init_worker(fn: Callable[[Any], Any], initializer: Callable[..., None] | No
 def _call(indexed: tuple[int, Any]) -> tuple[int, Any]:
     i, task = indexed
     assert _WORKER_FN is not None
+    if _STARTED is not None:  # tell the pool which worker runs which task, and from when
+        _STARTED.put((i, os.getpid()))
     return i, _WORKER_FN(task)
 
 
 #: ``base.backend`` values.
 BACKENDS = ("process", "ray")
+#: Seconds between checks of the running tasks' time limits.
+POLL_S = 0.5
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A task that did not give a result: its worker died every time it ran it (``crashed``),
+    or it ran past the time limit twice (``timeout``).
+
+    Attributes:
+        kind: ``crashed`` or ``timeout``.
+        detail: The exit code or signal of the worker, or the time limit.
+        attempts: Times the task was run.
+    """
+
+    kind: str
+    detail: str
+    attempts: int
+
+
+@dataclass
+class FaultCounts:
+    """What a pool survived so far (for progress lines and benches).
+
+    Attributes:
+        retries: Tasks run again after their worker died or timed out.
+        crashed: Tasks given up as ``crashed``.
+        timeouts: Tasks given up as ``timeout``.
+        worker_deaths: Worker processes (or actors) lost.
+        restarts: Times new workers were started.
+        exit_codes: Exit codes / signals of the lost workers.
+    """
+
+    retries: int = 0
+    crashed: int = 0
+    timeouts: int = 0
+    worker_deaths: int = 0
+    restarts: int = 0
+    exit_codes: list[str] = field(default_factory=list)
+
+    def line(self) -> str:
+        """`` | retries 2, crashed 1`` for a progress line ('' when nothing happened)."""
+        parts = [f"{k} {v}" for k, v in (("retries", self.retries), ("crashed", self.crashed),
+                                          ("timeouts", self.timeouts)) if v]
+        return (" | " + ", ".join(parts)) if parts else ""
+
+
+def _exit_label(code: int | None) -> str:
+    """``exit 139`` or ``signal SIGKILL`` (``unknown`` when the code is not known)."""
+    if code is None:
+        return "unknown"
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit {code}"
 
 
 class _RayWorker:
@@ -82,6 +162,10 @@ class _RayWorker:
 
     def run(self, indexed: tuple[int, Any]) -> tuple[int, Any]:
         return _call(indexed)
+
+    def ready(self) -> int:
+        """The actor's process id, once its initializer has run."""
+        return os.getpid()
 
 
 def import_ray() -> Any:
@@ -99,32 +183,55 @@ class WorkerPool(Generic[T, R]):
 
     Args:
         fn: A module-level function (pickled by reference for the workers).
-        workers: Worker processes (or Ray actors); 1 runs everything in the calling process.
+        workers: Worker processes (or Ray actors); 1 runs everything in the calling process
+            (which then has no worker to lose: nothing is retried or timed out).
         initializer: Called once per worker before its first task (here when ``workers == 1``).
         initargs: Arguments of ``initializer``.
         backend: ``process`` or ``ray`` (see the module docstring).
         ray_address: The Ray cluster to join (``None``: a local instance for this pool).
+        task_timeout: Seconds a task may run (from its submission) before its worker is ended
+            (``None``: no limit).
+        max_retries: Times a task whose worker died is run again before it is given up as
+            ``crashed`` (a timed-out task is run again once).
+        on_failure: Turns a given-up task and its :class:`TaskFailure` into the result yielded
+            for it (default: the :class:`TaskFailure` itself).
+
+    Attributes:
+        faults: What the pool survived (:class:`FaultCounts`).
     """
 
     def __init__(self, fn: Callable[[T], R], workers: int = 1,
                  initializer: Callable[..., None] | None = None, initargs: tuple = (),
-                 backend: str = "process", ray_address: str | None = None) -> None:
+                 backend: str = "process", ray_address: str | None = None,
+                 task_timeout: float | None = None, max_retries: int = 2,
+                 on_failure: Callable[[T, TaskFailure], R] | None = None) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"base.backend: expected one of {', '.join(BACKENDS)}, "
                              f"got {backend!r}")
         self.fn, self.workers, self.initializer, self.initargs = fn, workers, initializer, initargs
         self.backend, self.ray_address = backend, ray_address
+        self.task_timeout, self.max_retries, self.on_failure = task_timeout, max_retries, on_failure
+        self.faults = FaultCounts()
         self._pool: Any = None
         self._actors: list[Any] = []
         self._ray_started = False
         self._local_ready = False
 
+    def _new_executor(self) -> ProcessPoolExecutor:
+        ctx = mp.get_context("spawn")  # never fork a process that may hold a renderer
+        self._started = ctx.Queue()
+        return ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(self.fn, self.initializer, self.initargs,
+                                             threads_per_worker(self.workers), self._started))
+
+    def worker_pids(self) -> list[int]:
+        """The process ids of the live workers (process backend; empty otherwise)."""
+        procs = getattr(self._pool, "_processes", None) or {}
+        return [p.pid for p in procs.values() if p.is_alive()]
+
     def __enter__(self) -> WorkerPool[T, R]:
         if self.workers > 1 and self.backend == "process":
-            ctx = mp.get_context("spawn")  # never fork a process that may hold a renderer
-            self._pool = ctx.Pool(self.workers, initializer=_init_worker,
-                                  initargs=(self.fn, self.initializer, self.initargs,
-                                            threads_per_worker(self.workers)))
+            self._pool = self._new_executor()
         elif self.workers > 1:
             self._start_ray()
         return self
@@ -140,15 +247,26 @@ class WorkerPool(Generic[T, R]):
             else:
                 ray.init(address=self.ray_address, log_to_driver=True)
             self._ray_started = True
+        actors = [self._new_actor(wait=False) for _ in range(self.workers)]
+        ray.get([a.ready.remote() for a in actors])  # initializers run in parallel
+        self._actors = actors
+
+    def _new_actor(self, wait: bool = True) -> Any:
+        """A new actor; with ``wait``, once its initializer has run (a task's time limit then
+        counts from its submission)."""
+        ray = import_ray()
         actor = ray.remote(num_cpus=1)(_RayWorker)
         threads = (threads_per_worker(self.workers) if self.ray_address is None else 1)
-        self._actors = [actor.remote(self.fn, self.initializer, self.initargs, threads)
-                        for _ in range(self.workers)]
+        a = actor.remote(self.fn, self.initializer, self.initargs, threads)
+        if wait:
+            ray.get(a.ready.remote())
+        return a
 
     def __exit__(self, *exc: object) -> None:
         if self._pool is not None:
-            self._pool.terminate() if exc[0] is not None else self._pool.close()
-            self._pool.join()
+            if exc[0] is not None:
+                self._kill_workers()
+            self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
         if self._actors:
             ray = import_ray()
@@ -159,28 +277,166 @@ class WorkerPool(Generic[T, R]):
             import_ray().shutdown()
             self._ray_started = False
 
+    def _kill_workers(self) -> dict[int, int | None]:
+        """Kill every worker process of the executor; their exit codes by pid (before the kill,
+        ``None`` for those still alive)."""
+        codes: dict[int, int | None] = {}
+        for p in list((getattr(self._pool, "_processes", None) or {}).values()):
+            codes[p.pid] = p.exitcode
+            if p.is_alive():
+                p.kill()
+        return codes
+
+    def _give_up(self, task: Any, failure: TaskFailure) -> Any:
+        if failure.kind == "crashed":
+            self.faults.crashed += 1
+        else:
+            self.faults.timeouts += 1
+        return self.on_failure(task, failure) if self.on_failure is not None else failure
+
+    def _process_results(self, tasks: list[Any]) -> Iterator[tuple[int, Any]]:
+        """``(index, result)`` as the executor's workers finish them, surviving dead and hung
+        workers (see the module docstring). Each worker reports which task it starts (its pid),
+        so a task's time limit counts from its start and a dead worker's task is known; a crash
+        whose task cannot be told (its start not yet reported) has its in-flight tasks run one
+        at a time until it can."""
+        import queue as queue_mod
+
+        queue = collections.deque(range(len(tasks)))
+        suspects: collections.deque[int] = collections.deque()
+        crashes: dict[int, int] = {}
+        timeouts: dict[int, int] = {}
+        pending: dict[Any, int] = {}
+        started: dict[int, tuple[int, float]] = {}  # task -> (worker pid, start)
+        while queue or suspects or pending:
+            room = (1 if suspects else self.workers) - len(pending)
+            broken = False
+            while room > 0 and (suspects or queue):
+                src = suspects if suspects else queue
+                i = src.popleft()
+                try:
+                    pending[self._pool.submit(_call, (i, tasks[i]))] = i
+                except BrokenProcessPool:  # a worker died between tasks
+                    src.appendleft(i)
+                    broken = True
+                    break
+                room -= 1
+            done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
+            while True:
+                try:
+                    j, pid = self._started.get_nowait()
+                except (queue_mod.Empty, OSError, ValueError):
+                    break
+                started[j] = (pid, time.monotonic())
+            for f in done:
+                try:
+                    j, r = f.result()
+                except BrokenProcessPool:
+                    broken = True
+                    continue
+                pending.pop(f)
+                started.pop(j, None)
+                yield j, r
+            now = time.monotonic()
+            in_flight = list(pending.values())
+            hung = [i for i in in_flight if self.task_timeout is not None and i in started
+                    and now - started[i][1] > self.task_timeout]
+            if not broken and not hung:
+                continue
+            codes = self._kill_workers()
+            dead = {pid: c for pid, c in codes.items() if c is not None}
+            self.faults.worker_deaths += len(dead) if broken else len(hung)
+            self.faults.exit_codes += [_exit_label(c) for c in dead.values()]
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = self._new_executor()
+            self.faults.restarts += 1
+            pending.clear()
+            culprits = {i for i in in_flight if i in started and started[i][0] in dead}
+            unknown = broken and not culprits
+            for i in in_flight:
+                code = dead.get(started[i][0]) if i in started else None
+                started.pop(i, None)
+                if i in hung:
+                    timeouts[i] = timeouts.get(i, 0) + 1
+                    if timeouts[i] > 1:
+                        yield i, self._give_up(tasks[i], TaskFailure(
+                            "timeout", f"ran past {self.task_timeout:g} s",
+                            timeouts[i] + crashes.get(i, 0)))
+                        continue
+                    self.faults.retries += 1
+                    queue.appendleft(i)
+                elif i in culprits or (unknown and len(in_flight) == 1):
+                    crashes[i] = crashes.get(i, 0) + 1
+                    if crashes[i] > self.max_retries:
+                        label = _exit_label(code if code is not None else next(
+                            iter(dead.values()), None))
+                        yield i, self._give_up(tasks[i], TaskFailure(
+                            "crashed", f"worker {label}", crashes[i] + timeouts.get(i, 0)))
+                        continue
+                    self.faults.retries += 1
+                    queue.appendleft(i)
+                elif unknown:  # several were in flight, none known to have died: one at a time
+                    self.faults.retries += 1
+                    suspects.append(i)
+                else:  # innocent: in flight beside the one that died or hung
+                    queue.appendleft(i)
+
     def _ray_results(self, tasks: list[Any]) -> Iterator[tuple[int, Any]]:
-        """``(index, result)`` as Ray actors finish them, one task in flight per actor."""
+        """``(index, result)`` as Ray actors finish them, one task in flight per actor; a dead
+        actor (``RayActorError``) or one past the time limit is replaced by a new one and its
+        task retried (see the module docstring)."""
         ray = import_ray()
-        pending: dict[Any, Any] = {}
-        it = iter(enumerate(tasks))
-        for a in self._actors:
-            nxt = next(it, None)
-            if nxt is None:
-                break
-            pending[a.run.remote(nxt)] = a
-        while pending:
-            [ref], _ = ray.wait(list(pending), num_returns=1)
-            a = pending.pop(ref)
-            nxt = next(it, None)
-            if nxt is not None:
-                pending[a.run.remote(nxt)] = a
-            yield ray.get(ref)
+        from ray.exceptions import RayActorError
+
+        queue = collections.deque(range(len(tasks)))
+        crashes: dict[int, int] = {}
+        timeouts: dict[int, int] = {}
+        pending: dict[Any, tuple[int, int, float]] = {}  # ref -> (task, actor slot, start)
+        free = list(range(len(self._actors)))
+        while queue or pending:
+            while free and queue:
+                slot, i = free.pop(0), queue.popleft()
+                ref = self._actors[slot].run.remote((i, tasks[i]))
+                pending[ref] = (i, slot, time.monotonic())
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
+            lost: list[tuple[int, int, str]] = []  # (task, slot, why)
+            for ref in ready:
+                i, slot, _t0 = pending.pop(ref)
+                try:
+                    j, r = ray.get(ref)
+                except RayActorError:
+                    lost.append((i, slot, "crashed"))
+                    continue
+                free.append(slot)
+                yield j, r
+            if self.task_timeout is not None:
+                for ref, (i, slot, t0) in list(pending.items()):
+                    if time.monotonic() - t0 > self.task_timeout:
+                        pending.pop(ref)
+                        ray.kill(self._actors[slot])
+                        lost.append((i, slot, "timeout"))
+            for i, slot, why in lost:
+                self.faults.worker_deaths += 1
+                self.faults.exit_codes.append("actor died" if why == "crashed" else "killed")
+                self._actors[slot] = self._new_actor()
+                self.faults.restarts += 1
+                free.append(slot)
+                count = crashes if why == "crashed" else timeouts
+                count[i] = count.get(i, 0) + 1
+                limit = self.max_retries if why == "crashed" else 1
+                if count[i] > limit:
+                    detail = ("worker actor died" if why == "crashed"
+                              else f"ran past {self.task_timeout:g} s")
+                    yield i, self._give_up(tasks[i], TaskFailure(why, detail, count[i]))
+                else:
+                    self.faults.retries += 1
+                    queue.appendleft(i)
 
     def imap(self, tasks: Sequence[T] | Iterable[T], label: str | None = None, unit: str = "task",
              interval: float = 10.0, summarize: Callable[[list[R]], str] | None = None
              ) -> Iterator[tuple[int, R]]:
-        """Yield ``(task_index, fn(task))`` for every task, as they finish.
+        """Yield ``(task_index, fn(task))`` for every task, as they finish (a given-up task's
+        ``on_failure`` result in its place).
 
         Args:
             tasks: The tasks; each must be picklable.
@@ -200,12 +456,19 @@ class WorkerPool(Generic[T, R]):
                 self._local_ready = True
             results = ((i, self.fn(t)) for i, t in enumerate(tasks))
         else:
-            results = self._pool.imap_unordered(_call, list(enumerate(tasks)), chunksize=1)
+            results = self._process_results(tasks)
         for i, r in results:
             if prog is not None:
                 done.append(r)
-                prog.update(1, summarize(done) if summarize else "")
+                prog.update(1, (summarize(done) if summarize else "") + self.faults.line())
             yield i, r
+
+
+def pool_options(base: Any) -> dict[str, Any]:
+    """The :class:`WorkerPool` keyword arguments the ``base`` section sets (backend, Ray address,
+    task time limit and retries)."""
+    return {"backend": base.backend, "ray_address": base.ray_address,
+            "task_timeout": base.task_timeout_s, "max_retries": base.task_retries}
 
 
 def run_tasks(
@@ -220,10 +483,13 @@ def run_tasks(
     summarize: Callable[[list[R]], str] | None = None,
     backend: str = "process",
     ray_address: str | None = None,
+    task_timeout: float | None = None,
+    max_retries: int = 2,
+    on_failure: Callable[[T, TaskFailure], R] | None = None,
 ) -> Iterator[tuple[int, R]]:
     """One batch on a fresh :class:`WorkerPool`: yield ``(task_index, fn(task))`` as they finish."""
     tasks = list(tasks)
     with WorkerPool(fn, min(workers, max(len(tasks), 1)), initializer, initargs, backend,
-                    ray_address) as pool:
+                    ray_address, task_timeout, max_retries, on_failure) as pool:
         yield from pool.imap(tasks, label=label, unit=unit, interval=interval,
                              summarize=summarize)

@@ -31,7 +31,7 @@ import pandas as pd
 from robmrag.assets.categories import category_names, get_category, released_seen_pool
 
 #: Failures that mean no pull was executed (dropped by the "compatible" denominator only).
-NOT_EXECUTED = ("bad_action", "off_object", "not_movable", "crash")
+NOT_EXECUTED = ("bad_action", "off_object", "not_movable", "crash", "crashed", "timeout")
 
 
 def success_column(delta: float) -> str:

@@ -18,6 +18,7 @@ outcome (``success@<delta>`` per delta, ``failure``, ``attached``, ``dq``, ``dq_
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import time
@@ -27,7 +28,7 @@ from typing import Any
 import pandas as pd
 
 from robmrag.evaluate.method import MethodSpec
-from robmrag.parallel import WorkerPool
+from robmrag.parallel import TaskFailure, WorkerPool, pool_options
 from robmrag.runlog import fingerprint as log_fingerprint
 from robmrag.runlog import json_default
 from robmrag.sim.types import EpisodeSpec
@@ -106,6 +107,20 @@ def _run_episode(task: dict) -> dict:
     return row
 
 
+def _lost_episode(deltas: tuple[float, ...], task: dict, f: TaskFailure) -> dict:
+    """The row of an episode whose worker kept dying (``crashed``) or hanging (``timeout``): a
+    failed episode, counted in every denominator."""
+    e = task["episode"]
+    row: dict[str, Any] = {"episode_id": e["episode_id"], "category": e["category"],
+                           "split": e.get("split"), "instance_id": e["instance_id"],
+                           "instruction": e.get("instruction", ""), "setting": task["setting"],
+                           "failure": f.kind, "error": f"{f.detail} ({f.attempts} attempts)",
+                           "local_ok": False, "attached": False, "dq": 0.0}
+    for d in deltas:
+        row[f"success@{d:g}"] = False
+    return row
+
+
 #: The package parts an evaluation row is computed by (as the evaluate stage's DVC deps).
 EVALUATION_CODE = ("evaluate", "retrieval", "refine", "generate", "encoders", "sim", "kb",
                    "assets", "parallel.py", "config.py")
@@ -157,8 +172,9 @@ def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path
     key = f"success@{min(P.rollout.deltas):g}"
     if todo:
         n_workers = min(workers or P.base.workers, len(todo))
+        lost = functools.partial(_lost_episode, tuple(P.rollout.deltas))
         with path.open("a") as f, WorkerPool(_run_episode, n_workers, _init, (P, spec),
-                                                 P.base.backend, P.base.ray_address) as pool:
+                                             on_failure=lost, **pool_options(P.base)) as pool:
             for _, row in pool.imap(
                 todo, label=f"evaluate {setting}/{spec.name}", unit="episode",
                 summarize=lambda rs: f"{key} {sum(r[key] for r in rs)}/{len(rs)}",

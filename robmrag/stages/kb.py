@@ -32,7 +32,7 @@ import pandas as pd
 from robmrag.assets import get_category, load_library
 from robmrag.config import Params
 from robmrag.kb.sim_source import KBTrial
-from robmrag.parallel import run_tasks
+from robmrag.parallel import TaskFailure, pool_options, run_tasks
 from robmrag.runlog import json_default
 
 FIGURE_PATH = Path("reports/figures/kb_browser.png")
@@ -124,6 +124,14 @@ def _run_trial(t: KBTrial) -> dict:
     return row
 
 
+def _lost_trial(t: KBTrial, f: TaskFailure) -> dict:
+    """The log row of a trial whose worker kept dying or hanging (retried on a resume, like a
+    ``crash``)."""
+    return {"source": t.source, "category": t.category, "trial": t.trial,
+            "instance_id": t.instance_id, "accepted": False, "failure": f.kind,
+            "error": f"{f.detail} ({f.attempts} attempts)"}
+
+
 # ----------------------------------------------------------------------------- driver side
 def _group(source: str, category: str) -> str:
     return f"{source}|{category}"
@@ -150,7 +158,8 @@ def _load_log(path: Path, fp: str) -> dict[tuple[str, int], dict]:
 
     # crashes are retried (a fixed bug must not stay in the log)
     return read_log(path, fp, key=lambda r: (_group(r["source"], r["category"]), r["trial"]),
-                    keep=lambda r: r.get("failure") != "crash")  # type: ignore[return-value]
+                    keep=lambda r: r.get("failure") not in ("crash", "crashed", "timeout")
+                    )  # type: ignore[return-value]
 
 
 
@@ -242,7 +251,7 @@ def run_kb(P: Params) -> KBResult:
             tasks = [make(k, t) for k, t in todo]
             for _, row in run_tasks(
                 _run_trial, tasks, workers=P.base.workers, initializer=_init, initargs=(P,),
-                backend=P.base.backend, ray_address=P.base.ray_address,
+                on_failure=_lost_trial, **pool_options(P.base),
                 label=f"kb trials (round of {len(tasks)})", unit="trial",
                 summarize=lambda rs: f"accepted {sum(r['accepted'] for r in rs)}/{len(rs)}",
             ):
@@ -259,7 +268,7 @@ def run_kb(P: Params) -> KBResult:
             print(f"kb: {len(redo)} records have missing files; redoing their trials")
             for _, row in run_tasks(_run_trial, [make(k, t) for k, t in redo],
                                     workers=P.base.workers, initializer=_init, initargs=(P,),
-                                    backend=P.base.backend, ray_address=P.base.ray_address,
+                                    on_failure=_lost_trial, **pool_options(P.base),
                                     label="kb trials (redo)", unit="trial"):
                 log.write(json.dumps(row, default=json_default) + "\n")
                 log.flush()

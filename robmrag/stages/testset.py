@@ -28,7 +28,7 @@ from PIL import Image
 
 from robmrag.assets import category_names, get_category, load_library, make_instruction
 from robmrag.config import Params
-from robmrag.parallel import WorkerPool
+from robmrag.parallel import TaskFailure, WorkerPool, pool_options
 from robmrag.plotting import save_figure
 from robmrag.runlog import json_default
 from robmrag.sim.types import EpisodeSpec, Observation
@@ -171,6 +171,13 @@ def _run_trial(t: Trial) -> dict:
     return row
 
 
+def _lost_trial(t: Trial, f: TaskFailure) -> dict:
+    """The log row of a trial whose worker kept dying (``crashed``) or hanging (``timeout``)."""
+    return {"category": t.category, "trial": t.trial, "instance_id": t.instance_id,
+            "accepted": False, "failure": f.kind, "rejection": f.kind,
+            "error": f"{f.detail} ({f.attempts} attempts)"}
+
+
 # ----------------------------------------------------------------------------- driver side
 def _load_log(path: Path, fp: str) -> dict[tuple[str, int], dict]:
     from robmrag.runlog import read_log
@@ -221,7 +228,8 @@ def run_testset(P: Params) -> TestsetResult:
                      (P.base.seed, 20, get_category(c).index, t))
 
     with log_path.open("a") as log, WorkerPool(_run_trial, P.base.workers, _init, (P,),
-                                                P.base.backend, P.base.ray_address) as pool:
+                                                on_failure=_lost_trial,
+                                                **pool_options(P.base)) as pool:
         while todo := plan_round(done, cats, want, max_trials):
             tasks = [make(c, t) for c, t in todo]
             for _, row in pool.imap(

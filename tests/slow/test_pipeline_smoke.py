@@ -129,6 +129,7 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
 
     _kill_and_resume_evaluation(repo, env, testset["episodes"])
+    _kill_one_worker_of_evaluation(repo, env, testset["episodes"])
     # no process of the whole run tried to reach the network
     assert not net_log.exists(), net_log.read_text()[:2000]
 
@@ -181,3 +182,42 @@ def _kill_and_resume_evaluation(repo: Path, env: dict, n_episodes: int) -> None:
     for eid, r in by_id.items():
         assert {k: r.get(k) for k in _OUTCOME_FIELDS} == {
             k: reference[eid].get(k) for k in _OUTCOME_FIELDS}, eid
+
+
+def _kill_one_worker_of_evaluation(repo: Path, env: dict, n_episodes: int) -> None:
+    """Run evaluate@zero_shot on two workers and SIGKILL one of them once a row is written: the
+    stage replaces it, retries its episode and completes by itself, with every outcome equal to
+    the undisturbed run's."""
+    import psutil
+    import yaml
+
+    rows_path = repo / "data/evaluate/zero_shot/rows.jsonl"
+    reference = {r["episode_id"]: r for r in _complete_rows(rows_path)}
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    params["base"]["workers"] = 2
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    rows_path.unlink()
+    log = repo / "evaluate_under_fire.log"
+    cmd = [sys.executable, "-m", "robmrag.nb", "evaluate", "--item", "setting=zero_shot"]
+    with log.open("w") as out:
+        proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=out, stderr=subprocess.STDOUT)
+        killed = None
+        deadline = time.monotonic() + 600
+        while time.monotonic() < deadline and proc.poll() is None and killed is None:
+            if rows_path.exists() and len(_complete_rows(rows_path)) >= 1:
+                workers = [c for c in psutil.Process(proc.pid).children(recursive=True)
+                           if "spawn_main" in " ".join(c.cmdline())]
+                if workers:
+                    killed = workers[0].pid
+                    os.kill(killed, signal.SIGKILL)
+            time.sleep(0.05)
+        assert proc.wait(timeout=600) == 0, log.read_text()[-3000:]
+    assert killed is not None, "no worker to kill: the evaluation ended first"
+    text = log.read_text()
+    assert "retries" in text, text[-2000:]
+    after = _complete_rows(rows_path)
+    ids = [r["episode_id"] for r in after]
+    assert len(ids) == len(set(ids)) == n_episodes and set(ids) == set(reference)
+    for r in after:
+        assert {k: r.get(k) for k in _OUTCOME_FIELDS} == {
+            k: reference[r["episode_id"]].get(k) for k in _OUTCOME_FIELDS}, r["episode_id"]
