@@ -199,6 +199,51 @@ stages:
         - reports/metrics/evaluate_${key}.json:
             cache: false
 
+  # Table 1's measured baselines: one stage per baselines.methods entry (a method of the
+  # registry, robmrag/methods), on the same test episodes as RobMRAG.
+  baseline:
+    foreach: ${baselines.methods}
+    do:
+      cmd: python -m robmrag.nb baseline --item name=${item}
+      deps:
+        - notebooks/45_baseline.py
+        - data/testset
+        - data/kb
+        - robmrag/methods
+        - robmrag/evaluate
+        - robmrag/stages/baseline.py
+        - robmrag/stages/ablate.py
+        - robmrag/stages/evaluate.py
+        - robmrag/retrieval
+        - robmrag/refine
+        - robmrag/generate
+        - robmrag/encoders
+        - robmrag/sim
+        - robmrag/kb
+        - robmrag/assets
+        - robmrag/data/categories.yaml
+        - robmrag/parallel.py
+        - robmrag/runlog.py
+        - robmrag/plotting.py
+        - robmrag/config.py
+      params:
+        - base
+        - scene
+        - camera
+        - episodes
+        - rollout
+        - encoders
+        - retrieval
+        - refine
+        - generator
+        - baselines
+      outs:
+        - data/baselines/${item}:
+            persist: true
+      metrics:
+        - reports/metrics/baseline_${item}.json:
+            cache: false
+
   # Table 2's rows and the top-n / K sweeps: one stage per ablate.items entry (<group>-<value>,
   # see robmrag/evaluate/ablate_config.py), each on a fixed, seeded subset of the test episodes.
   # The MLLM items (components-no_retrieval, backbones-mllm / mllm_lora) read data/pretrain and
@@ -257,6 +302,7 @@ stages:
       - data/evaluate/all
       - data/evaluate/local
       - data/ablate
+      - data/baselines
       - data/testset/episodes.jsonl
       - robmrag/report
       - robmrag/stages/report.py
@@ -275,6 +321,7 @@ stages:
     params:
       - base
       - ablate
+      - baselines
       - report
     outs:
       - reports/tables/table1.md:

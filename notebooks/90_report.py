@@ -19,6 +19,7 @@
 # %% tags=["parameters"]
 base: dict = {}  # help: params.yaml 'base' section (injected by robmrag.nb)
 ablate: dict = {}  # help: params.yaml 'ablate' section (which items to report)
+baselines: dict = {}  # help: params.yaml 'baselines' section (which baselines to report)
 report: dict = {}  # help: params.yaml 'report' section
 params_file: str = "params.yaml"  # help: the file the sections came from
 
@@ -32,7 +33,7 @@ from robmrag.stages import run_report
 
 pd.set_option("display.max_columns", 60)  # Table 1 blocks are 23 and 13 columns wide
 pd.set_option("display.max_colwidth", None)  # backends and skip reasons in full
-P = config.from_sections(base=base, ablate=ablate, report=report)
+P = config.from_sections(base=base, ablate=ablate, baselines=baselines, report=report)
 result = run_report(P)
 display(Markdown(result.header))
 

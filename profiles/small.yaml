@@ -232,6 +232,12 @@ finetune:
 # (the pretrained-only MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
 evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 1000, workers: null}
 
+# Table 1's measured baselines (registry names of robmrag/methods; `robmrag methods` lists them), each one
+# baseline@<method> stage on the same test episodes as RobMRAG (or a seeded subset). Field docs:
+# robmrag/evaluate/config.py.
+baselines: {methods: [random_pixel, depth_heuristic, random_reference, ram], episodes_per_category: null, subset_seed: 0, options: {},
+  n_boot: 1000, workers: null}
+
 # Table 2 and the top-n / K figure: one DVC stage per item (ablate@<item>), '<group>-<value>' with
 # group components (Table 2 top, zero-shot), backbones (Table 2 bottom), top_n / k (the sweeps, seen
 # split). Each runs on a fixed, seeded subset of the test episodes (episodes_per_category; the

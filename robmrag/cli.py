@@ -4,6 +4,7 @@
 - ``robmrag bench [sim|retrieval|refine|scaling|faults]``: one JSON line per bench (the first
   three by default); ``faults`` is a soak run that kills workers while episodes run.
 - ``robmrag categories``: the 30 categories and their split.
+- ``robmrag methods``: the registered methods with what each stands in for.
 """
 
 from __future__ import annotations
@@ -24,6 +25,14 @@ def _cmd_categories(_: argparse.Namespace) -> None:
 
     for c in all_categories():
         print(f"{c.index:2d} {c.name:17s} {c.split:6s} parts={','.join(c.parts)}")
+
+
+def _cmd_methods(_: argparse.Namespace) -> None:
+    from robmrag.methods import list_methods
+
+    for e in list_methods():
+        print(f"{e.name:17s} {'trained' if e.trained else 'training-free':13s} {e.summary}")
+        print(f"{'':17s} stands in for: {e.stands_in_for}; differs: {e.differs}")
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
@@ -68,6 +77,8 @@ def main(argv: list[str] | None = None) -> None:
     st.set_defaults(func=_cmd_stage)
     ca = sub.add_parser("categories", help="list the 30 categories")
     ca.set_defaults(func=_cmd_categories)
+    me = sub.add_parser("methods", help="list the registered methods (RobMRAG and the baselines)")
+    me.set_defaults(func=_cmd_methods)
     be = sub.add_parser("bench", help="benchmarks; each prints one JSON line")
     be.add_argument("what", nargs="?", default="all", choices=["all", "sim", "retrieval", "refine", "scaling", "faults"])
     be.add_argument("--params", default="params.yaml")

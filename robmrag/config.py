@@ -156,7 +156,7 @@ class TestsetConfig:
 
 def _section_types() -> dict[str, type]:
     from robmrag.evaluate.ablate_config import AblateConfig
-    from robmrag.evaluate.config import EvaluateConfig
+    from robmrag.evaluate.config import BaselinesConfig, EvaluateConfig
     from robmrag.generate.config import FinetuneConfig, GeneratorConfig, PretrainConfig
     from robmrag.kb.config import EncodersConfig, KBConfig
     from robmrag.refine.config import RefineConfig
@@ -180,6 +180,7 @@ def _section_types() -> dict[str, type]:
         "pretrain": PretrainConfig,
         "finetune": FinetuneConfig,
         "evaluate": EvaluateConfig,
+        "baselines": BaselinesConfig,
         "ablate": AblateConfig,
         "report": ReportConfig,
     }
@@ -196,9 +197,11 @@ STAGE_SECTIONS: dict[str, list[str]] = {
     "finetune": ["base", "retrieval", "generator", "finetune"],
     "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
                  "evaluate"],
+    "baseline": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
+                 "baselines"],
     "ablate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
                "evaluate", "ablate"],
-    "report": ["base", "ablate", "report"],
+    "report": ["base", "ablate", "baselines", "report"],
 }
 
 
@@ -221,6 +224,7 @@ class Params:
     pretrain: Any
     finetune: Any
     evaluate: Any
+    baselines: Any
     ablate: Any
     report: Any
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from robmrag.errors import ConfigError
 
@@ -37,3 +37,55 @@ class EvaluateConfig:
             raise ConfigError("evaluate.n_boot", "an integer >= 10", got=self.n_boot)
         if self.workers is not None and self.workers < 1:
             raise ConfigError("evaluate.workers", "null or an integer >= 1", got=self.workers)
+
+
+@dataclass(frozen=True)
+class BaselinesConfig:
+    """The baselines Table 1 measures beside RobMRAG (``baseline@<method>`` stages).
+
+    Attributes:
+        methods: Registry names of :mod:`robmrag.methods` to evaluate (``robmrag methods`` lists
+            them); each becomes one DVC stage.
+        episodes_per_category: A fixed, seeded subset of the test episodes per category (the
+            same for every baseline; ``null``: every test episode).
+        subset_seed: Seed of that subset.
+        options: ``{method: {option: value}}``, each method's typed options.
+        n_boot: Bootstrap resamples of the intervals.
+        workers: Worker processes (``null``: ``base.workers``).
+    """
+
+    methods: tuple[str, ...] = ("random_pixel", "depth_heuristic", "random_reference", "ram")
+    episodes_per_category: int | None = None
+    subset_seed: int = 0
+    options: dict = field(default_factory=dict)
+    n_boot: int = 1000
+    workers: int | None = None
+
+    def __post_init__(self) -> None:
+        from robmrag.methods import get_method
+
+        for m in self.methods:
+            try:
+                get_method(m)
+            except ConfigError:
+                from robmrag.methods import list_methods
+
+                raise ConfigError("baselines.methods", "registered method names among "
+                                  f"{[e.name for e in list_methods()]}", got=m) from None
+        unknown = sorted(set(self.options) - set(self.methods))
+        if unknown:
+            raise ConfigError(f"baselines.options.{unknown[0]}", "options of a method listed in "
+                              "baselines.methods", got=self.options[unknown[0]])
+        for m, opts in self.options.items():
+            from robmrag.methods.registry import method_config
+
+            if not isinstance(opts, dict):
+                raise ConfigError(f"baselines.options.{m}", "a mapping of options", got=opts)
+            method_config(get_method(m), opts, f"baselines.options.{m}")
+        if self.episodes_per_category is not None and self.episodes_per_category < 1:
+            raise ConfigError("baselines.episodes_per_category", "null or an integer >= 1",
+                              got=self.episodes_per_category)
+        if self.n_boot < 10:
+            raise ConfigError("baselines.n_boot", "an integer >= 10", got=self.n_boot)
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError("baselines.workers", "null or an integer >= 1", got=self.workers)

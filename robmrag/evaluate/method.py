@@ -31,15 +31,18 @@ from robmrag.sim.types import EpisodeSpec, Observation, PoseAction
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """What to run.
+    """What to run: a registered method (:mod:`robmrag.methods`) and its settings.
 
     Attributes:
         name: Row label, e.g. ``robmrag-transfer``.
-        generator: ``transfer`` or ``mllm``.
+        generator: RobMRAG's generator: ``transfer`` or ``mllm``.
         retrieval: Overrides of the ``retrieval`` section (the ablation switches, top_n).
         refine_k: Overrides ``refine.k`` (the K sweep); ``None`` keeps the section's value.
         checkpoint: MLLM checkpoint folder (the embedded model or a local Qwen2-VL).
         adapter: LoRA adapter folder (fine-tuned settings), or ``None``.
+        method: The registry name of the method (``robmrag`` or a baseline's).
+        options: The method's own options (checked into its typed config).
+        seed: The training seed whose weights a trained method loads (``None``: untrained).
     """
 
     name: str
@@ -48,6 +51,9 @@ class MethodSpec:
     refine_k: int | None = None
     checkpoint: str | None = None
     adapter: str | None = None
+    method: str = "robmrag"
+    options: dict = field(default_factory=dict)
+    seed: int | None = None
 
 
 @dataclass
@@ -134,6 +140,14 @@ class RobMRAGMethod:
                 enc = build_from_config("dense", self.P.encoders.as_dict()["dense"])
             self._dense = enc
         return self._dense
+
+    def describe(self) -> dict[str, str]:
+        """What it is and what it uses (:class:`robmrag.methods.Method`)."""
+        from robmrag.methods.registry import get_method
+
+        e = get_method("robmrag")
+        return {"method": self.spec.name, "stands_in_for": e.stands_in_for,
+                "differs": e.differs, **self.backends()}
 
     def backends(self) -> dict[str, str]:
         """Every backend this method uses, with the device it runs on ("auto" resolved), for

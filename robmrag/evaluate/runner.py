@@ -40,12 +40,12 @@ _P: Any = None
 
 def _init(P: Any, spec: MethodSpec) -> None:
     global _WORLD, _METHOD, _P
-    from robmrag.evaluate.method import RobMRAGMethod
+    from robmrag.methods import build_method
     from robmrag.sim.world import SimWorld
 
     _P = P
     _WORLD = SimWorld(P.scene, gripper_scale=P.rollout.gripper_scale)
-    _METHOD = RobMRAGMethod(P, spec)
+    _METHOD = build_method(P, spec)
 
 
 def local_ok(world: Any, obs: Any, episode: EpisodeSpec, px: tuple[float, float],
@@ -122,8 +122,8 @@ def _lost_episode(deltas: tuple[float, ...], task: dict, f: TaskFailure) -> dict
 
 
 #: The package parts an evaluation row is computed by (as the evaluate stage's DVC deps).
-EVALUATION_CODE = ("evaluate", "retrieval", "refine", "generate", "encoders", "sim", "kb",
-                   "assets", "parallel.py", "config.py")
+EVALUATION_CODE = ("evaluate", "methods", "retrieval", "refine", "generate", "encoders", "sim",
+                   "kb", "assets", "parallel.py", "config.py")
 
 
 def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "") -> str:

@@ -136,8 +136,25 @@ def split_averages(rows: pd.DataFrame, delta: float, strict: bool = True, n_boot
     return out
 
 
+#: Prefix of a measured baseline's key among Table 1's runs (``baseline:<method>``).
+BASELINE = "baseline:"
+#: Row labels of the measured baselines, by method (what they stand in for).
+BASELINE_LABELS: dict[str, str] = {}
+
+
 def _row_label(setting: str) -> str:
+    if setting.startswith(BASELINE):
+        name = setting[len(BASELINE):]
+        return BASELINE_LABELS.get(name, name)
     return f"Ours ({SETTING_LABELS.get(setting, setting)})"
+
+
+def baseline_label(name: str, summary: dict) -> str:
+    """A baseline's Table 1 row label: the method, what it stands in for, its setting."""
+    setting = "trained" if summary.get("trained") else "zero-shot"
+    label = f"{name}: {summary.get('stands_in_for', name)} ({setting})"
+    BASELINE_LABELS[name] = label
+    return label
 
 
 def seed_parts(rows: pd.DataFrame) -> list[tuple[int | None, pd.DataFrame]]:

@@ -50,6 +50,13 @@ def run_evaluate(P: Any, setting: str) -> Any:
     return f(P, setting)
 
 
+def run_baseline(P: Any, name: str) -> Any:
+    """The ``baseline@<method>`` stage; see :func:`robmrag.stages.baseline.run_baseline`."""
+    from robmrag.stages.baseline import run_baseline as f
+
+    return f(P, name)
+
+
 def run_ablate(P: Any, item: str) -> Any:
     """The ``ablate@<item>`` stage; see :func:`robmrag.stages.ablate.run_ablate`."""
     from robmrag.stages.ablate import run_ablate as f

@@ -102,16 +102,27 @@ def run_report(P: Any) -> ReportResult:
     strict = R.denominator == "strict"
     seed = P.base.seed
     paper = tables.load_paper(R.paper_results)
+    from robmrag.stages.baseline import load_baseline
     from robmrag.stages.evaluate import load_setting_rows
 
-    settings = {s: load_setting_rows(data, s) for s in SETTINGS}
-    settings = {s: r for s, r in settings.items() if len(r)}
+    baselines = {}
+    for name in P.baselines.methods:
+        summary, rows = load_baseline(data, name)
+        if len(rows):
+            tables.baseline_label(name, summary)
+            baselines[f"{tables.BASELINE}{name}"] = rows
+    ours = {s: load_setting_rows(data, s) for s in SETTINGS}
+    # the measured baselines above ours, as in the paper's Table 1
+    settings = {**baselines, **{s: r for s, r in ours.items() if len(r)}}
     runs = [tables.load_ablation(data / "ablate" / it, it) for it in P.ablate.items]
     test_file = data / "testset" / "episodes.jsonl"
     n_test = len(test_file.read_text().splitlines()) if test_file.exists() else None
     per_run = {s: min(len(g) for _, g in tables.seed_parts(r)) for s, r in settings.items()}
+    subset = {s for s in settings if s.startswith(tables.BASELINE)
+              and P.baselines.episodes_per_category is not None}
     incomplete = {s: f"{per_run[s]} of {n_test} test episodes" for s in settings
-                  if s != "local" and n_test is not None and per_run[s] < n_test}
+                  if s != "local" and s not in subset and n_test is not None
+                  and per_run[s] < n_test}
     written: list[Path] = []
     den = ("strict denominator: every test episode, crashes and unparseable answers are failures"
            if strict else "compatible denominator: executed pulls only")

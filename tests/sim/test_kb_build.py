@@ -151,3 +151,40 @@ def test_stage_fails_loudly_on_a_planted_test_instance(built, tmp_path: Path) ->
         assert m["leakage"]["ok"] is False and m["build"]["trials_run_this_time"] == 0
     finally:
         os.chdir(cwd)
+
+
+def _episodes(proj: Path, n: int = 2) -> list[dict]:
+    from robmrag.assets import iter_assets, load_library
+    from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig
+    from robmrag.sim.episodes import sample_episode
+
+    lib = load_library(proj / "data/assets")
+    out = []
+    for k, a in enumerate(list(iter_assets(lib, proj / "data/assets", split="test"))[:n]):
+        ep = sample_episode(a, np.random.default_rng([k, 3]), EpisodeSamplingConfig(),
+                            f"{a.key}/r{k}", "open the door", camera=CameraConfig())
+        out.append({**ep.to_dict(), "split": "seen" if a.category != "Toilet" else "unseen"})
+    return out
+
+
+def test_every_registered_method_runs_on_the_tiny_kb(built, tmp_path: Path) -> None:
+    """The registry test: every method of robmrag.methods (RobMRAG with its training-free
+    generator, every baseline) builds from its entry and gives one row per episode."""
+    from robmrag.evaluate.method import MethodSpec
+    from robmrag.evaluate.runner import evaluate
+    from robmrag.methods import list_methods
+    from robmrag.sim.success import FAILURE_REASONS
+
+    proj, P, _ = built
+    eps = _episodes(proj)
+    cwd = os.getcwd()
+    os.chdir(proj)
+    try:
+        for entry in list_methods():
+            spec = MethodSpec(name=f"registry-{entry.name}", method=entry.name)
+            rows = evaluate(P, spec, eps, tmp_path / entry.name, "registry", workers=1)
+            assert list(rows.episode_id) == [e["episode_id"] for e in eps], entry.name
+            assert rows.failure.fillna("none").isin(["none", *FAILURE_REASONS]).all(), entry.name
+            assert all(isinstance(b, dict) and b for b in rows.backends), entry.name
+    finally:
+        os.chdir(cwd)
