@@ -5,6 +5,9 @@ stages:
     cmd: python -m robmrag.nb assets
     deps:
       - notebooks/10_assets.py
+      - robmrag/errors.py
+      - robmrag/report/__init__.py
+      - robmrag/stages/__init__.py
       - robmrag/assets
       - robmrag/data/categories.yaml
       - robmrag/sim
@@ -31,6 +34,9 @@ stages:
     cmd: python -m robmrag.nb testset
     deps:
       - notebooks/20_testset.py
+      - robmrag/errors.py
+      - robmrag/progress.py
+      - robmrag/stages/__init__.py
       - data/assets
       - robmrag/stages/testset.py
       - robmrag/sim
@@ -60,6 +66,8 @@ stages:
     cmd: python -m robmrag.nb kb
     deps:
       - notebooks/30_kb.py
+      - robmrag/errors.py
+      - robmrag/stages/__init__.py
       - data/assets
       - data/testset
       - robmrag/kb
@@ -101,6 +109,15 @@ stages:
     cmd: python -m robmrag.nb pretrain
     deps:
       - notebooks/33_pretrain.py
+      - robmrag/assets
+      - robmrag/encoders
+      - robmrag/errors.py
+      - robmrag/refine
+      - robmrag/report/__init__.py
+      - robmrag/report/rows.py
+      - robmrag/retrieval
+      - robmrag/sim
+      - robmrag/stages/__init__.py
       - data/kb
       - data/assets/index.csv
       - data/testset/episodes.jsonl
@@ -126,6 +143,12 @@ stages:
     cmd: python -m robmrag.nb finetune
     deps:
       - notebooks/36_finetune.py
+      - robmrag/assets
+      - robmrag/errors.py
+      - robmrag/report/__init__.py
+      - robmrag/report/rows.py
+      - robmrag/sim
+      - robmrag/stages/__init__.py
       - data/kb
       - data/pretrain
       - data/assets/index.csv
@@ -165,6 +188,14 @@ stages:
       cmd: python -m robmrag.nb evaluate --item setting=${key}
       deps:
         - notebooks/40_evaluate.py
+        - robmrag/assets
+        - robmrag/errors.py
+        - robmrag/kb
+        - robmrag/methods
+        - robmrag/progress.py
+        - robmrag/report/__init__.py
+        - robmrag/report/rows.py
+        - robmrag/stages/__init__.py
         - data/testset
         - data/kb
         - ${item.dep}
@@ -207,6 +238,11 @@ stages:
       cmd: python -m robmrag.nb baseline --item name=${item}
       deps:
         - notebooks/45_baseline.py
+        - robmrag/errors.py
+        - robmrag/progress.py
+        - robmrag/report/__init__.py
+        - robmrag/report/rows.py
+        - robmrag/stages/__init__.py
         - data/testset
         - data/kb
         - robmrag/methods
@@ -255,6 +291,15 @@ stages:
       cmd: python -m robmrag.nb ablate --item name=${item}
       deps:
         - notebooks/50_ablate.py
+        - robmrag/assets
+        - robmrag/errors.py
+        - robmrag/kb
+        - robmrag/methods
+        - robmrag/progress.py
+        - robmrag/report/__init__.py
+        - robmrag/report/rows.py
+        - robmrag/stages/__init__.py
+        - robmrag/stages/evaluate.py
         - data/testset
         - data/kb
         - data/pretrain
@@ -298,6 +343,10 @@ stages:
     cmd: python -m robmrag.nb report --html reports/report.html
     deps:
       - notebooks/90_report.py
+      - robmrag/assets
+      - robmrag/errors.py
+      - robmrag/sim
+      - robmrag/stages/__init__.py
       - data/evaluate/zero_shot
       - data/evaluate/all
       - data/evaluate/local

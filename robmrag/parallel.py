@@ -213,6 +213,7 @@ class WorkerPool(Generic[T, R]):
         self.task_timeout, self.max_retries, self.on_failure = task_timeout, max_retries, on_failure
         self.faults = FaultCounts()
         self._pool: Any = None
+        self._procs: dict[int, Any] = {}
         self._actors: list[Any] = []
         self._ray_started = False
         self._local_ready = False
@@ -278,13 +279,17 @@ class WorkerPool(Generic[T, R]):
             self._ray_started = False
 
     def _kill_workers(self) -> dict[int, int | None]:
-        """Kill every worker process of the executor; their exit codes by pid (before the kill,
-        ``None`` for those still alive)."""
+        """Kill every worker process of the executor; the exit codes of those that had died on
+        their own, by pid (``None`` for those still alive; a process the executor terminated
+        itself after a death, with SIGTERM, counts as alive)."""
         codes: dict[int, int | None] = {}
-        for p in list((getattr(self._pool, "_processes", None) or {}).values()):
-            codes[p.pid] = p.exitcode
+        procs = {**self._procs, **(getattr(self._pool, "_processes", None) or {})}
+        for p in procs.values():
+            code = p.exitcode
+            codes[p.pid] = None if code in (None, -signal.SIGTERM) else code
             if p.is_alive():
                 p.kill()
+        self._procs = {}
         return codes
 
     def _give_up(self, task: Any, failure: TaskFailure) -> Any:
@@ -308,6 +313,7 @@ class WorkerPool(Generic[T, R]):
         timeouts: dict[int, int] = {}
         pending: dict[Any, int] = {}
         started: dict[int, tuple[int, float]] = {}  # task -> (worker pid, start)
+        codes_seen: dict[int, int] = {}  # task -> the last known exit code of its worker
         while queue or suspects or pending:
             room = (1 if suspects else self.workers) - len(pending)
             broken = False
@@ -321,6 +327,9 @@ class WorkerPool(Generic[T, R]):
                     broken = True
                     break
                 room -= 1
+            # the executor starts its processes on submission and forgets them once broken:
+            # keep them, to read a dead worker's exit code
+            self._procs.update(getattr(self._pool, "_processes", None) or {})
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
             while True:
                 try:
@@ -345,7 +354,7 @@ class WorkerPool(Generic[T, R]):
                 continue
             codes = self._kill_workers()
             dead = {pid: c for pid, c in codes.items() if c is not None}
-            self.faults.worker_deaths += len(dead) if broken else len(hung)
+            self.faults.worker_deaths += max(len(dead), 1) if broken else len(hung)
             self.faults.exit_codes += [_exit_label(c) for c in dead.values()]
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = self._new_executor()
@@ -367,9 +376,11 @@ class WorkerPool(Generic[T, R]):
                     queue.appendleft(i)
                 elif i in culprits or (unknown and len(in_flight) == 1):
                     crashes[i] = crashes.get(i, 0) + 1
+                    code = code if code is not None else next(iter(dead.values()), None)
+                    if code is not None:
+                        codes_seen[i] = code
                     if crashes[i] > self.max_retries:
-                        label = _exit_label(code if code is not None else next(
-                            iter(dead.values()), None))
+                        label = _exit_label(codes_seen.get(i))
                         yield i, self._give_up(tasks[i], TaskFailure(
                             "crashed", f"worker {label}", crashes[i] + timeouts.get(i, 0)))
                         continue

@@ -110,6 +110,10 @@ class RobMRAGMethod:
         self.offsets = P.refine.active_offsets(self.k) if self.k <= len(P.refine.offsets) else None
         if self.offsets is None:
             raise ValueError(f"refine_k={self.k} but only {len(P.refine.offsets)} offsets listed")
+        from robmrag.refine.gaussians import RGBDLifter
+
+        # the reconstruction (the TRELLIS stand-in) with the profile's lifting stride
+        self.lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
         self._dense = None
         if spec.generator == "transfer":
             from robmrag.generate.transfer import TransferGenerator
@@ -213,7 +217,7 @@ class RobMRAGMethod:
                 np.asarray(ref.forward_cam))
         centre = np.zeros(3) if self.P.refine.centre == "origin" else None
         rr = refine_reference(view, *pose, q, self._imd_fn(q), self.offsets, centre=centre,
-                              backend=self.P.refine.backend)
+                              backend=self.P.refine.backend, reconstructor=self.lifter)
         return plot_refinement(view.rgb, pose, rr, obs.rgb, view.intrinsics, Path(out_path),
                                title=f"{episode.instruction!r}: reference {ref.record_id}, "
                                      f"K={len(self.offsets)}, chosen k={rr.chosen + 1 if rr.chosen >= 0 else 'original'}")
@@ -254,7 +258,8 @@ class RobMRAGMethod:
                 view = self._ref_view(ref)
                 centre = np.zeros(3) if self.P.refine.centre == "origin" else None
                 rr = refine_reference(view, ref_px, up, fwd, q, self._imd_fn(q), self.offsets,
-                                      centre=centre, backend=self.P.refine.backend)
+                                      centre=centre, backend=self.P.refine.backend,
+                                      reconstructor=self.lifter)
                 info.update(refined_view=rr.chosen, imd_original=rr.imd_original,
                             imd_best=min([rr.imd_original, *rr.imds]) if rr.imds else None,
                             refine_ms=rr.timings.get("total", 0.0) * 1000.0,

@@ -16,10 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-
-def seed_dir(root: str | Path, seed: int) -> Path:
-    """``<root>/seed<seed>``."""
-    return Path(root) / f"seed{int(seed)}"
+from robmrag.report.rows import seed_dir  # noqa: E402  (one rule for a seed's folder)
 
 
 def pretrain_dir(P: Any, seed: int) -> Path:

@@ -53,22 +53,6 @@ BACKBONE_LABELS = {
 
 
 # ----------------------------------------------------------------------------------- inputs
-def read_rows(path: str | Path) -> pd.DataFrame:
-    """Episode rows of a ``rows.jsonl`` (header lines without ``episode_id`` are skipped)."""
-    p = Path(path)
-    if not p.exists():
-        return pd.DataFrame()
-    recs = []
-    for line in p.read_text().splitlines():
-        if not line.strip():
-            continue
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:  # a line cut by a crash
-            continue
-        if "episode_id" in r:
-            recs.append(r)
-    return pd.DataFrame(recs)
 
 
 def load_paper(path: str | Path) -> dict:
@@ -93,11 +77,11 @@ class AblationRun:
 
 def load_ablation(folder: str | Path, item: str) -> AblationRun:
     """Read ``<folder>/summary.json`` and ``<folder>/rows.jsonl`` (missing: a 'not run' run)."""
-    from robmrag.stages.ablate import load_item_rows
+    from robmrag.report.rows import load_runs
 
     f = Path(folder)
     sp = f / "summary.json"
-    rows = load_item_rows(f)
+    rows = load_runs(f)
     if sp.exists():
         summary = json.loads(sp.read_text())
     else:

@@ -253,9 +253,9 @@ def reuse_rows(P: Any, spec: MethodSpec, seed: int | None, episodes: list[dict],
         not there yet).
     """
     from robmrag.evaluate.runner import fingerprint
-    from robmrag.report.tables import read_rows
+    from robmrag.report.rows import read_rows, rows_path
     from robmrag.runlog import json_default
-    from robmrag.stages.evaluate import method_for, rows_path
+    from robmrag.stages.evaluate import method_for
 
     for setting in ("zero_shot", "all"):
         try:
@@ -282,23 +282,9 @@ def reuse_rows(P: Any, spec: MethodSpec, seed: int | None, episodes: list[dict],
     return None
 
 
-def load_item_rows(folder: str | Path) -> pd.DataFrame:
-    """An item's rows: ``rows.jsonl``, or one ``seed<s>/rows.jsonl`` per training seed (with a
-    ``train_seed`` column)."""
-    from robmrag.report.tables import read_rows
-
-    f = Path(folder)
-    seeded = sorted(f.glob("seed*/rows.jsonl"), key=lambda p: int(p.parent.name[4:]))
-    parts = [read_rows(p).assign(train_seed=int(p.parent.name[4:])) for p in seeded]
-    parts = [p for p in parts if len(p)]
-    if parts:
-        return pd.concat(parts, ignore_index=True)
-    return read_rows(f / "rows.jsonl")
-
-
 def run_ablate(P: Any, item: str) -> AblateResult:
     """Run one ablation item and write its rows, summary and metrics."""
-    from robmrag.generate.checkpoints import seed_dir
+    from robmrag.report.rows import seed_dir
 
     if item not in P.ablate.items:
         raise ValueError(f"ablate item {item!r} is not in ablate.items {list(P.ablate.items)}")

@@ -47,8 +47,8 @@ def baseline_dir(P: Any, name: str) -> Path:
 
 def run_baseline(P: Any, name: str) -> BaselineResult:
     """Evaluate one baseline and write its rows, summary and metrics."""
-    from robmrag.generate.checkpoints import seed_dir
     from robmrag.methods import get_method, method_fingerprint
+    from robmrag.report.rows import seed_dir
     from robmrag.stages.ablate import subset_episodes
     from robmrag.stages.evaluate import seeded_summary
 
@@ -92,13 +92,3 @@ def run_baseline(P: Any, name: str) -> BaselineResult:
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     pool = pd.DataFrame(pooled(parts[0], min(P.rollout.deltas), n_boot=B.n_boot)).T
     return BaselineResult(summary, rows, pool, mpath)
-
-
-def load_baseline(data_dir: str | Path, name: str) -> tuple[dict, pd.DataFrame]:
-    """``(summary, rows)`` of a baseline that ran (``({}, empty)`` if it has not)."""
-    from robmrag.stages.ablate import load_item_rows
-
-    f = Path(data_dir) / "baselines" / name
-    sp = f / "summary.json"
-    summary = json.loads(sp.read_text()) if sp.is_file() else {}
-    return summary, load_item_rows(f)

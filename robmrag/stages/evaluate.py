@@ -79,26 +79,7 @@ def trained(P: Any, setting: str) -> bool:
                                            and not P.evaluate.checkpoint)
 
 
-def rows_path(data_dir: str | Path, setting: str, seed: int | None) -> Path:
-    """``<data_dir>/evaluate/<setting>[/seed<s>]/rows.jsonl``."""
-    from robmrag.generate.checkpoints import seed_dir
-
-    base = Path(data_dir) / "evaluate" / setting
-    return (base if seed is None else seed_dir(base, seed)) / "rows.jsonl"
-
-
-def load_setting_rows(data_dir: str | Path, setting: str) -> pd.DataFrame:
-    """Every row of a setting: one run, or one per training seed (``train_seed`` column)."""
-    from robmrag.report.tables import read_rows
-
-    base = Path(data_dir) / "evaluate" / setting
-    seeded = sorted(base.glob("seed*/rows.jsonl"), key=lambda p: int(p.parent.name[4:]))
-    if seeded:
-        return pd.concat([read_rows(p).assign(train_seed=int(p.parent.name[4:])) for p in seeded
-                          if len(read_rows(p))], ignore_index=True) if any(
-            len(read_rows(p)) for p in seeded) else pd.DataFrame()
-    return read_rows(base / "rows.jsonl")
-
+from robmrag.report.rows import rows_path  # noqa: E402  (one place)
 
 #: Files above this size are fingerprinted by name and size only (a 7B checkpoint's shards).
 _HASH_LIMIT = 256 * 2**20

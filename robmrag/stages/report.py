@@ -102,8 +102,7 @@ def run_report(P: Any) -> ReportResult:
     strict = R.denominator == "strict"
     seed = P.base.seed
     paper = tables.load_paper(R.paper_results)
-    from robmrag.stages.baseline import load_baseline
-    from robmrag.stages.evaluate import load_setting_rows
+    from robmrag.report.rows import load_baseline, load_setting_rows
 
     baselines = {}
     for name in P.baselines.methods:

@@ -69,3 +69,80 @@ def test_unknown_section_key_and_bad_value_name_file_and_key(tmp_path: Path) -> 
         params_from_dict({"assets": {"instances_per_category": "ten"}})
     with pytest.raises(ConfigError, match=r"'evaluatee'"):
         params_from_dict({"evaluatee": {}})
+
+
+def _module_file(module: str) -> Path | None:
+    """The file of a ``robmrag`` module (package ``__init__.py`` or module ``.py``)."""
+    base = ROOT / Path(*module.split("."))
+    for f in (base.with_suffix(".py"), base / "__init__.py"):
+        if f.is_file():
+            return f
+    return None
+
+
+def _robmrag_imports(path: Path) -> set[str]:
+    """Every ``robmrag`` module a file imports, at any level (functions included)."""
+    import ast
+
+    mods: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            mods |= {a.name for a in node.names if a.name.split(".")[0] == "robmrag"}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0 \
+                and node.module.split(".")[0] == "robmrag":
+            mods.add(node.module)
+            # ``from robmrag.x import y`` may import the submodule robmrag.x.y
+            mods |= {f"{node.module}.{a.name}" for a in node.names
+                     if _module_file(f"{node.module}.{a.name}") is not None}
+    return mods
+
+
+def stage_code(start: list[Path]) -> set[Path]:
+    """The ``robmrag`` files a stage's notebook and stage module reach by importing, at any
+    level. Imports *from* a ``config`` module are not followed (those only validate
+    ``params.yaml`` sections, which DVC tracks as params), nor those of ``robmrag.stages``'
+    dispatcher (one lazy import per stage)."""
+    seen: set[Path] = set()
+    todo = list(start)
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        if (f.name == "config.py" and f != start[0]) or f == ROOT / "robmrag/stages/__init__.py":
+            continue  # config validation, and the stages' lazy dispatcher (each stage's own
+            # module is a start)
+        for m in _robmrag_imports(f):
+            # a package's __init__ runs when any of its submodules is imported
+            parts = m.split(".")
+            for k in range(1, len(parts) + 1):
+                mf = _module_file(".".join(parts[:k]))
+                if mf is not None and mf not in seen:
+                    todo.append(mf)
+    return {f for f in seen if ROOT / "robmrag" in f.parents}
+
+
+def test_every_stage_depends_on_the_code_it_imports() -> None:
+    """A stage's dvc.yaml deps cover every robmrag file its notebook and stage module import
+    (transitively), so that a change there re-runs it."""
+    stages = _dvc()["stages"]
+    for name, stage in stages.items():
+        base = name.split("@")[0]
+        stage = stage.get("do", stage)
+        deps = [d if isinstance(d, str) else next(iter(d)) for d in stage["deps"]]
+        nb = find_notebook(base, ROOT / "notebooks")
+        start = [nb] + [p for p in (ROOT / "robmrag" / "stages" / f"{base}.py",) if p.is_file()]
+        missing = sorted(
+            str(f.relative_to(ROOT)) for f in stage_code(start)
+            if f.name != "__init__.py" or f.parent.name != "robmrag"
+            if not any(str(f.relative_to(ROOT)) == d or str(f.relative_to(ROOT)).startswith(
+                d.rstrip("/") + "/") for d in deps))
+        assert not missing, f"dvc stage {name}: deps miss code it imports: {missing}"
+
+
+def test_the_deps_contract_catches_a_missing_package(tmp_path: Path) -> None:
+    """The check above fails when a stage's imported package is not among its deps."""
+    f = tmp_path / "nb.py"
+    f.write_text("from robmrag.kb.leakage import check_leakage\n")
+    code = {str(p.relative_to(ROOT)) for p in stage_code([f])}
+    assert "robmrag/kb/leakage.py" in code and "robmrag/kb/__init__.py" in code
