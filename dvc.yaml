@@ -230,6 +230,49 @@ stages:
         - reports/metrics/evaluate_${key}.json:
             cache: false
 
+  # The learned baselines (baselines.learn): data from train instances of seen categories, one
+  # network per training seed.
+  learn:
+    foreach: ${baselines.learn}
+    do:
+      cmd: python -m robmrag.nb learn --item name=${item}
+      deps:
+        - notebooks/38_learn.py
+        - data/assets
+        - robmrag/stages/__init__.py
+        - robmrag/stages/learn.py
+        - robmrag/encoders
+        - robmrag/evaluate
+        - robmrag/kb
+        - robmrag/refine
+        - robmrag/retrieval
+        - robmrag/methods
+        - robmrag/sim
+        - robmrag/assets
+        - robmrag/generate
+        - robmrag/report/__init__.py
+        - robmrag/report/rows.py
+        - robmrag/errors.py
+        - robmrag/parallel.py
+        - robmrag/progress.py
+        - robmrag/runlog.py
+        - robmrag/plotting.py
+        - robmrag/config.py
+      params:
+        - base
+        - scene
+        - camera
+        - episodes
+        - rollout
+        - baselines
+      outs:
+        - data/learned/${item}
+        - reports/figures/learn_${item}.png:
+            cache: false
+      metrics:
+        - reports/metrics/learn_${item}.json:
+            cache: false
+
   # Table 1's measured baselines: one stage per baselines.methods entry (a method of the
   # registry, robmrag/methods), on the same test episodes as RobMRAG.
   baseline:
@@ -238,6 +281,7 @@ stages:
       cmd: python -m robmrag.nb baseline --item name=${item}
       deps:
         - notebooks/45_baseline.py
+        - data/learned
         - robmrag/errors.py
         - robmrag/progress.py
         - robmrag/report/__init__.py

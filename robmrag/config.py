@@ -197,6 +197,7 @@ STAGE_SECTIONS: dict[str, list[str]] = {
     "finetune": ["base", "retrieval", "generator", "finetune"],
     "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
                  "evaluate"],
+    "learn": ["base", *SIM_SECTIONS, "baselines"],
     "baseline": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
                  "baselines"],
     "ablate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",

@@ -50,6 +50,8 @@ class BaselinesConfig:
             same for every baseline; ``null``: every test episode).
         subset_seed: Seed of that subset.
         options: ``{method: {option: value}}``, each method's typed options.
+        learn: The learned baselines to train (``learn@<method>`` stages; their data sizes and
+            training steps are their options).
         n_boot: Bootstrap resamples of the intervals.
         workers: Worker processes (``null``: ``base.workers``).
     """
@@ -58,11 +60,21 @@ class BaselinesConfig:
     episodes_per_category: int | None = None
     subset_seed: int = 0
     options: dict = field(default_factory=dict)
+    learn: tuple[str, ...] = ()
     n_boot: int = 1000
     workers: int | None = None
 
     def __post_init__(self) -> None:
         from robmrag.methods import get_method
+
+        for m in self.learn:
+            if m not in ("where2act", "flowbot3d"):
+                raise ConfigError("baselines.learn", "learned pixel baselines among "
+                                  "['flowbot3d', 'where2act']", got=m)
+        missing = [m for m in self.methods if get_method(m).trained and m not in self.learn]
+        if missing:
+            raise ConfigError("baselines.learn", f"every trained method of baselines.methods "
+                              f"(missing {missing}: nothing would train it)", got=self.learn)
 
         for m in self.methods:
             try:
@@ -72,7 +84,7 @@ class BaselinesConfig:
 
                 raise ConfigError("baselines.methods", "registered method names among "
                                   f"{[e.name for e in list_methods()]}", got=m) from None
-        unknown = sorted(set(self.options) - set(self.methods))
+        unknown = sorted(set(self.options) - set(self.methods) - set(self.learn))
         if unknown:
             raise ConfigError(f"baselines.options.{unknown[0]}", "options of a method listed in "
                               "baselines.methods", got=self.options[unknown[0]])

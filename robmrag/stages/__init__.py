@@ -50,6 +50,13 @@ def run_evaluate(P: Any, setting: str) -> Any:
     return f(P, setting)
 
 
+def run_learn(P: Any, name: str) -> Any:
+    """The ``learn@<method>`` stage; see :func:`robmrag.stages.learn.run_learn`."""
+    from robmrag.stages.learn import run_learn as f
+
+    return f(P, name)
+
+
 def run_baseline(P: Any, name: str) -> Any:
     """The ``baseline@<method>`` stage; see :func:`robmrag.stages.baseline.run_baseline`."""
     from robmrag.stages.baseline import run_baseline as f

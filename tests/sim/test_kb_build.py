@@ -175,13 +175,27 @@ def test_every_registered_method_runs_on_the_tiny_kb(built, tmp_path: Path) -> N
     from robmrag.methods import list_methods
     from robmrag.sim.success import FAILURE_REASONS
 
+    import dataclasses
+
+    from robmrag.stages.learn import run_learn
+
     proj, P, _ = built
+    tiny = {"samples": 4, "steps": 3, "batch_size": 2}
+    P = dataclasses.replace(P, base=dataclasses.replace(P.base, train_seeds=(0,)),
+                            baselines=dataclasses.replace(
+                                P.baselines, learn=("where2act", "flowbot3d"),
+                                options={"where2act": tiny, "flowbot3d": tiny}))
     eps = _episodes(proj)
     cwd = os.getcwd()
     os.chdir(proj)
     try:
+        for name in P.baselines.learn:  # the learned baselines train first (a few steps)
+            learned = run_learn(P, name)
+            assert learned.metrics["samples"] == 4 and len(learned.log) == 3, name
         for entry in list_methods():
-            spec = MethodSpec(name=f"registry-{entry.name}", method=entry.name)
+            options = P.baselines.options.get(entry.name, {})
+            spec = MethodSpec(name=f"registry-{entry.name}", method=entry.name, options=options,
+                              seed=0 if entry.trained else None)
             rows = evaluate(P, spec, eps, tmp_path / entry.name, "registry", workers=1)
             assert list(rows.episode_id) == [e["episode_id"] for e in eps], entry.name
             assert rows.failure.fillna("none").isin(["none", *FAILURE_REASONS]).all(), entry.name
