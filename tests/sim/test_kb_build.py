@@ -170,13 +170,12 @@ def _episodes(proj: Path, n: int = 2) -> list[dict]:
 def test_every_registered_method_runs_on_the_tiny_kb(built, tmp_path: Path) -> None:
     """The registry test: every method of robmrag.methods (RobMRAG with its training-free
     generator, every baseline) builds from its entry and gives one row per episode."""
+    import dataclasses
+
     from robmrag.evaluate.method import MethodSpec
     from robmrag.evaluate.runner import evaluate
     from robmrag.methods import list_methods
     from robmrag.sim.success import FAILURE_REASONS
-
-    import dataclasses
-
     from robmrag.stages.learn import run_learn
 
     proj, P, _ = built
