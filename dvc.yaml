@@ -350,6 +350,7 @@ stages:
         - data/finetune
         - data/evaluate/zero_shot
         - data/evaluate/all
+        - data/baselines
         - robmrag/evaluate
         - robmrag/stages/ablate.py
         - robmrag/retrieval
@@ -373,6 +374,7 @@ stages:
         - refine
         - generator
         - evaluate
+        - baselines
         - ablate
       outs:
         - data/ablate/${item}:

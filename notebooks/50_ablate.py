@@ -30,6 +30,7 @@ retrieval: dict = {}  # help: params.yaml 'retrieval' section
 refine: dict = {}  # help: params.yaml 'refine' section
 generator: dict = {}  # help: params.yaml 'generator' section
 evaluate: dict = {}  # help: params.yaml 'evaluate' section
+baselines: dict = {}  # help: params.yaml 'baselines' section (rows it may reuse)
 ablate: dict = {}  # help: params.yaml 'ablate' section
 item: dict = {"name": "components-full"}  # help: the foreach item: {name: <group>-<value>}
 params_file: str = "params.yaml"  # help: the file the sections came from
@@ -40,7 +41,8 @@ from robmrag.stages import run_ablate
 
 P = config.from_sections(base=base, scene=scene, camera=camera, episodes=episodes,
                          rollout=rollout, encoders=encoders, retrieval=retrieval, refine=refine,
-                         generator=generator, evaluate=evaluate, ablate=ablate)
+                         generator=generator, evaluate=evaluate, baselines=baselines,
+                         ablate=ablate)
 result = run_ablate(P, item["name"])
 
 # %% [markdown]

@@ -227,6 +227,7 @@ finetune:
   log_every: 1
   references_per_target: 1
   same_instance_fallback: false
+  no_reference_steps: 400
 
 # Table 1's settings (zero_shot, all, local). zero_shot_generator: transfer (training-free) or mllm
 # (the pretrained-only MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
@@ -235,7 +236,8 @@ evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 1000, worker
 # Table 1's measured baselines (registry names of robmrag/methods; `robmrag methods` lists them), each one
 # baseline@<method> stage on the same test episodes as RobMRAG (or a seeded subset). Field docs:
 # robmrag/evaluate/config.py.
-baselines: {methods: [random_pixel, depth_heuristic, random_reference, ram, where2act, flowbot3d],
+baselines: {methods: [random_pixel, depth_heuristic, random_reference, ram, where2act, flowbot3d,
+    manipllm],
   episodes_per_category: null, subset_seed: 0, options: {}, learn: [where2act, flowbot3d],
   n_boot: 1000, workers: null}
 

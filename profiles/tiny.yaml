@@ -227,6 +227,7 @@ finetune:
   log_every: 1
   references_per_target: 1
   same_instance_fallback: true
+  no_reference_steps: 2
 
 # Table 1's settings (zero_shot, all, local). zero_shot_generator: transfer (training-free) or mllm
 # (the pretrained-only MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
@@ -235,7 +236,7 @@ evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 200, workers
 # Table 1's measured baselines (registry names of robmrag/methods; `robmrag methods` lists them), each one
 # baseline@<method> stage on the same test episodes as RobMRAG (or a seeded subset). Field docs:
 # robmrag/evaluate/config.py.
-baselines: {methods: [random_pixel, ram, flowbot3d], episodes_per_category: null, subset_seed: 0,
+baselines: {methods: [random_pixel, ram, flowbot3d, manipllm], episodes_per_category: null, subset_seed: 0,
   options: {flowbot3d: {samples: 6, steps: 4, batch_size: 2}}, learn: [flowbot3d],
   n_boot: 200, workers: null}
 

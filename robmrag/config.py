@@ -201,7 +201,7 @@ STAGE_SECTIONS: dict[str, list[str]] = {
     "baseline": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
                  "baselines"],
     "ablate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
-               "evaluate", "ablate"],
+               "evaluate", "baselines", "ablate"],
     "report": ["base", "ablate", "baselines", "report"],
 }
 

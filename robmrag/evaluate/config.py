@@ -71,7 +71,9 @@ class BaselinesConfig:
             if m not in ("where2act", "flowbot3d"):
                 raise ConfigError("baselines.learn", "learned pixel baselines among "
                                   "['flowbot3d', 'where2act']", got=m)
-        missing = [m for m in self.methods if get_method(m).trained and m not in self.learn]
+        # the finetune stage trains manipllm's adapter beside RobMRAG's
+        missing = [m for m in self.methods if get_method(m).trained and m not in self.learn
+                   and m != "manipllm"]
         if missing:
             raise ConfigError("baselines.learn", f"every trained method of baselines.methods "
                               f"(missing {missing}: nothing would train it)", got=self.learn)

@@ -266,6 +266,9 @@ class FinetuneConfig:
             object name, use the best record of its own instance (itself as a last resort)
             instead of dropping it. Only for KBs with one train instance per category (the
             ``tiny`` profile's plumbing run); off, every reference is another instance.
+        no_reference_steps: Steps of the ManipLLM-style adapter the stage also trains per seed:
+            the same model and targets with no reference in the prompt (the ``manipllm``
+            baseline, and Table 2's "w/o retrieval" row); 0 trains none.
     """
 
     steps: int = 300
@@ -288,10 +291,12 @@ class FinetuneConfig:
     log_every: int = 1
     references_per_target: int = 1
     same_instance_fallback: bool = False
+    no_reference_steps: int = 0
 
     def __post_init__(self) -> None:
         """Validate the fields."""
         _int_at_least("finetune.steps", self.steps, 1)
+        _int_at_least("finetune.no_reference_steps", self.no_reference_steps, 0)
         _int_at_least("finetune.batch_size", self.batch_size, 1)
         _number_in("finetune.lr", self.lr, 0.0, 1.0, lo_open=True)
         _int_at_least("finetune.warmup_steps", self.warmup_steps, 0)

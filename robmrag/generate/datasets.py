@@ -370,6 +370,21 @@ def pose_input(kb: Any, target: Any, reference: Any) -> GenerationInput:
         reference_forward=tuple(map(float, reference.forward_cam)))
 
 
+def no_reference_examples(kb: Any, records: Sequence[Any]) -> list[PoseExample]:
+    """The ManipLLM-style samples: each train record's observation and instruction with its own
+    pose as the target, and no reference in the prompt (the same targets as
+    :func:`finetune_examples`)."""
+    out = []
+    for t in records:
+        if not (t.has_3d and t.intrinsics is not None):
+            continue
+        out.append(PoseExample(
+            GenerationInput(observation=kb.image(t, "obs"), instruction=t.instruction),
+            PoseAction((float(t.contact_px[0]), float(t.contact_px[1])), t.up_cam,
+                       t.forward_cam)))
+    return out
+
+
 def finetune_examples(kb: Any, records: Sequence[Any], retrieval: Any, cfg: FinetuneConfig,
                       progress: Any = None) -> FinetuneData:
     """The fine-tuning samples of ``records`` (module docstring for the exact rules).

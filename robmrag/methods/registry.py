@@ -86,7 +86,12 @@ def register_method(name: str, *, config: type = NoOptions, summary: str, stands
 
 
 def _load_all() -> None:
-    from robmrag.methods import baselines, learned, robmrag_method  # noqa: F401  (registration)
+    from robmrag.methods import (  # noqa: F401  (registration)
+        baselines,
+        learned,
+        manipllm,
+        robmrag_method,
+    )
 
 
 def get_method(name: str) -> MethodEntry:

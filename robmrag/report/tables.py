@@ -370,7 +370,7 @@ def table2(runs: Sequence[AblationRun], paper: dict, delta: float, strict: bool 
             nums = _seen_unseen(run.rows, delta, strict, n_boot, seed) if ok else empty
             note = run.summary.get("skipped") or ""
             if ok and group == "components" and name == "no_retrieval":
-                note = "the MLLM with no reference"
+                note = "ManipLLM-style: the MLLM fine-tuned with no reference (baseline manipllm)"
             if ok and run.summary.get("incomplete"):
                 note = f"INCOMPLETE: {run.summary['incomplete']}"
             recs.append({"block": block, "row": label, "source": MEASURED, "item": run.item,

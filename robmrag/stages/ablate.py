@@ -156,11 +156,21 @@ def plan_item(P: Any, name: str) -> Plan:
     retrieval: dict[str, Any] = {}
     k: int | None = None
     split, per_cat = None, A.episodes_per_category
+    if it.group == "components" and it.value == "no_retrieval":
+        # w/o retrieval: the ManipLLM-style baseline (the MLLM fine-tuned with no reference)
+        seeds_nr = tuple(int(s) for s in P.base.train_seeds)
+        specs_nr = tuple(MethodSpec(label, method="manipllm", seed=s) for s in seeds_nr)
+        from robmrag.generate.checkpoints import finetune_dir
+
+        missing = [s for s in seeds_nr
+                   if not (finetune_dir(P, s) / "adapter_noref" / "adapter_config.json").is_file()]
+        skipped = (f"no ManipLLM-style adapter of training seeds {missing} (set "
+                   "finetune.no_reference_steps > 0 and run the finetune stage)") if missing else None
+        return Plan(it, None if skipped else specs_nr[0], "all", None, A.episodes_per_category,
+                    skipped, seeds_nr, () if skipped else specs_nr)
     if it.group == "components":
         retrieval, k = COMPONENT_SPECS[str(it.value)]
         bb = A.components_backbone
-        if it.value == "no_retrieval" and bb == "transfer":
-            bb = "mllm"  # the transfer generator cannot run without a reference
     elif it.group == "backbones":
         bb = str(it.value)
     else:
@@ -252,11 +262,18 @@ def reuse_rows(P: Any, spec: MethodSpec, seed: int | None, episodes: list[dict],
         The rows file reused (``None`` when the method is no Table 1 setting's, or its rows are
         not there yet).
     """
-    from robmrag.evaluate.runner import fingerprint
     from robmrag.report.rows import read_rows, rows_path
-    from robmrag.runlog import json_default
     from robmrag.stages.evaluate import method_for
 
+    if spec.method != "robmrag":  # a baseline's rows of these episodes, if it ran them
+        from robmrag.report.rows import seed_dir as sd
+
+        base = Path(P.base.data_dir) / "baselines" / spec.method
+        src = (base if seed is None else sd(base, seed)) / "rows.jsonl"
+        rows = read_rows(src)
+        if not len(rows) or dict(spec.options) != dict(P.baselines.options.get(spec.method, {})):
+            return None
+        return _write_reused(P, spec, episodes, out, fingerprint_extra, rows, src)
     for setting in ("zero_shot", "all"):
         try:
             other = method_for(P, setting, seed)
@@ -269,17 +286,26 @@ def reuse_rows(P: Any, spec: MethodSpec, seed: int | None, episodes: list[dict],
         rows = read_rows(src)
         if not len(rows):
             return None
-        want = {e["episode_id"] for e in episodes}
-        keep = rows[rows.episode_id.isin(want)]
-        out.mkdir(parents=True, exist_ok=True)
-        fp = fingerprint(P, spec, episodes, fingerprint_extra)
-        with (out / "rows.jsonl").open("w") as f:
-            f.write(json.dumps({"fingerprint": fp}) + "\n")
-            for r in keep.to_dict("records"):
-                r = {k: v for k, v in r.items() if not (isinstance(v, float) and v != v)}
-                f.write(json.dumps(r, default=json_default) + "\n")
-        return str(src)
+        return _write_reused(P, spec, episodes, out, fingerprint_extra, rows, src)
     return None
+
+
+def _write_reused(P: Any, spec: MethodSpec, episodes: list[dict], out: Path,
+                  fingerprint_extra: str, rows: pd.DataFrame, src: Path) -> str:
+    """Write ``rows`` of ``episodes`` as ``out/rows.jsonl`` under ``spec``'s fingerprint."""
+    from robmrag.evaluate.runner import fingerprint
+    from robmrag.runlog import json_default
+
+    want = {e["episode_id"] for e in episodes}
+    keep = rows[rows.episode_id.isin(want)]
+    out.mkdir(parents=True, exist_ok=True)
+    fp = fingerprint(P, spec, episodes, fingerprint_extra)
+    with (out / "rows.jsonl").open("w") as f:
+        f.write(json.dumps({"fingerprint": fp}) + "\n")
+        for r in keep.to_dict("records"):
+            r = {k: v for k, v in r.items() if not (isinstance(v, float) and v != v)}
+            f.write(json.dumps(r, default=json_default) + "\n")
+    return str(src)
 
 
 def run_ablate(P: Any, item: str) -> AblateResult:

@@ -163,7 +163,7 @@ def run_finetune(P: Any) -> FinetuneResult:
 
     from robmrag.generate.checkpoints import finetune_dir, pretrain_dir
     from robmrag.generate.config import FinetuneConfig
-    from robmrag.generate.datasets import finetune_examples
+    from robmrag.generate.datasets import finetune_examples, no_reference_examples
 
     t_start = time.perf_counter()
     cfg: FinetuneConfig = P.finetune
@@ -190,8 +190,17 @@ def run_finetune(P: Any) -> FinetuneResult:
           f"({summary}) in {t_data:.1f}s; training seeds {list(P.base.train_seeds)}", flush=True)
     per_seed: dict[str, dict[str, Any]] = {}
     logs: dict[int, pd.DataFrame] = {}
+    noref = no_reference_examples(kb, recs) if cfg.no_reference_steps else []
     for s in P.base.train_seeds:
-        m, log = _finetune_seed(P, int(s), fd, recs, summary, finetune_dir(P, int(s)))
+        m, log = _finetune_seed(P, int(s), fd.examples, recs, summary, finetune_dir(P, int(s)))
+        if noref:
+            ncfg = dataclasses.replace(P.finetune, steps=cfg.no_reference_steps)
+            nm, _ = _finetune_seed(dataclasses.replace(P, finetune=ncfg), int(s), noref, recs,
+                                   {"n_examples": len(noref), "reference": "none"},
+                                   finetune_dir(P, int(s)), "adapter_noref")
+            m["no_reference"] = {k: nm[k] for k in ("loss_mlm_final_mean_last10pct",
+                                                    "loss_pose_final_mean_last10pct",
+                                                    "seconds", "steps", "adapter")}
         per_seed[str(s)] = m
         logs[int(s)] = log
     s0 = int(P.base.train_seeds[0])
@@ -221,17 +230,20 @@ def run_finetune(P: Any) -> FinetuneResult:
     return FinetuneResult(logs[s0], metrics, finetune_dir(P, s0) / "adapter", fig)
 
 
-def _finetune_seed(P: Any, seed: int, fd: Any, recs: Sequence[Any], summary: dict[str, Any],
-                   out: Path) -> tuple[dict[str, Any], pd.DataFrame]:
-    """LoRA fine-tune the pretrained model of one training seed into ``out``."""
+def _finetune_seed(P: Any, seed: int, examples: Sequence[Any], recs: Sequence[Any],
+                   summary: dict[str, Any], out: Path, adapter_name: str = "adapter"
+                   ) -> tuple[dict[str, Any], pd.DataFrame]:
+    """LoRA fine-tune the pretrained model of one training seed on ``examples`` into
+    ``out/<adapter_name>``."""
     from robmrag.generate.checkpoints import base_checkpoint
     from robmrag.generate.embedded import count_parameters
     from robmrag.generate.mllm import load_mllm
     from robmrag.generate.train import deterministic_training, finetune_lora, save_finetuned
 
     cfg = dataclasses.replace(P.finetune, seed=seed)
-    out.mkdir(parents=True)
-    adapter_dir = out / "adapter"
+    out.mkdir(parents=True, exist_ok=True)
+    adapter_dir = out / adapter_name
+    log_name = "log.csv" if adapter_name == "adapter" else f"log_{adapter_name}.csv"
     ckpt = base_checkpoint(P, seed, "finetune")
     t0 = time.perf_counter()
     with deterministic_training(seed, P.base.train_threads):
@@ -241,7 +253,7 @@ def _finetune_seed(P: Any, seed: int, fd: Any, recs: Sequence[Any], summary: dic
         prog = Progress(cfg.steps, f"finetune steps (seed {seed})", interval=15.0, unit="step")
         t0 = time.perf_counter()
         rows = finetune_lora(
-            bundle, fd.examples, cfg, log_csv=out / "log.csv",
+            bundle, examples, cfg, log_csv=out / log_name,
             on_step=lambda s, r: prog.update(
                 extra=f"L_MLM {r['loss_mlm']:.3f} L_pose {r['loss_pose']:.3f}"))
         t_train = time.perf_counter() - t0
@@ -251,7 +263,7 @@ def _finetune_seed(P: Any, seed: int, fd: Any, recs: Sequence[Any], summary: dic
                + count_parameters(bundle.pose_head, trainable_only=True))
     n_all = count_parameters(bundle.model)
     t0 = time.perf_counter()
-    probe = probe_pose(bundle, P, fd.examples, PROBE_SAMPLES)
+    probe = probe_pose(bundle, P, examples, PROBE_SAMPLES)
     t_probe = time.perf_counter() - t0
     log = pd.DataFrame(rows)
     k = max(1, len(log) // 10)
