@@ -227,7 +227,8 @@ finetune:
   log_every: 1
   references_per_target: 1
   same_instance_fallback: false
-  no_reference_steps: 400
+  # the ManipLLM-style adapter (no reference in its prompts): the same steps as the adapter above
+  no_reference_steps: 900
 
 # Table 1's settings (zero_shot, all, local). zero_shot_generator: transfer (training-free) or mllm
 # (the pretrained-only MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
@@ -242,8 +243,8 @@ baselines: {methods: [random_pixel, depth_heuristic, random_reference, ram, wher
   n_boot: 1000, workers: null}
 
 # Table 2 and the top-n / K figure: one DVC stage per item (ablate@<item>), '<group>-<value>' with
-# group components (Table 2 top, zero-shot), backbones (Table 2 bottom), top_n / k (the sweeps, seen
-# split). Each runs on a fixed, seeded subset of the test episodes (episodes_per_category; the
+# group components (Table 2 top: one generator, components_backbone, with and without references),
+# backbones (Table 2 bottom), top_n / k (the sweeps, seen split). Each runs on a fixed, seeded subset of the test episodes (episodes_per_category; the
 # sweeps: sweep_episodes_per_category). Field docs: robmrag/evaluate/ablate_config.py.
 ablate:
   items: [components-no_retrieval, components-text_cos, components-text_imd, components-text_cos_imd,
@@ -253,7 +254,7 @@ ablate:
   sweep_episodes_per_category: 2
   categories: []
   subset_seed: 0
-  components_backbone: transfer
+  components_backbone: mllm_lora
   sweep_backbone: transfer
   qwen2vl_checkpoint: null
   qwen2vl_adapter: null

@@ -3,12 +3,16 @@
 Every ablation cell is one ``items`` entry ``<group>-<value>`` and one DVC stage
 (``ablate@<item>``, ``foreach`` over ``ablate.items``):
 
-- ``components-<c>`` (Table 2 top block, zero-shot), ``c`` in :data:`COMPONENTS`:
-  ``no_retrieval`` (vision only: the MLLM with no reference; the transfer generator cannot run
-  without one), ``text_cos`` (textual retrieval + CosSim, IMD off), ``text_imd`` (textual retrieval
+- ``components-<c>`` (Table 2 top block), ``c`` in :data:`COMPONENTS`: ``no_retrieval`` (vision
+  only: the ManipLLM-style baseline, the embedded MLLM fine-tuned on the same poses with no
+  reference; the transfer generator cannot run without one), ``text_cos`` (textual retrieval + CosSim, IMD off), ``text_imd`` (textual retrieval
   + IMD, CosSim off), ``text_cos_imd`` (both, refinement off: K = 0), ``full`` (with the 3D-aware
-  pose refinement, ``refine.k``);
-- ``backbones-<b>`` (Table 2 bottom block), ``b`` in :data:`BACKBONES`: ``transfer`` (the
+  pose refinement, ``refine.k``). The rows with a reference run ``components_backbone``; with
+  ``mllm_lora`` (the default) every row is the same embedded MLLM fine-tuned on the same poses for
+  the same steps, with or without references: one generator, as in the paper (whose rows are
+  the zero-shot Qwen2-VL; the embedded model cannot pose zero-shot);
+- ``backbones-<b>`` (Table 2 bottom block), ``b`` a generator of
+  :mod:`robmrag.generate.registry`: ``transfer`` (the
   training-free transfer generator), ``mllm`` (the embedded MLLM after pre-training only,
   ``data/pretrain/seed<s>/model``), ``mllm_lora`` (the same + the LoRA adapter, ``data/finetune/seed<s>/adapter``),
   ``qwen2vl`` (a local Qwen2-VL checkpoint, ``qwen2vl_checkpoint``; skipped with a recorded reason
@@ -24,15 +28,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from robmrag.errors import ConfigError
+from robmrag.generate.registry import pose_generator_names
 
 #: Item groups, in report order.
 GROUPS = ("components", "backbones", "top_n", "k")
 #: Table 2's component rows, in the paper's order.
 COMPONENTS = ("no_retrieval", "text_cos", "text_imd", "text_cos_imd", "full")
-#: Table 2's backbone rows.
-BACKBONES = ("transfer", "mllm", "mllm_lora", "qwen2vl")
-#: Backbones that need no fine-tuning (allowed for the zero-shot component rows).
-ZERO_SHOT_BACKBONES = ("transfer", "mllm", "qwen2vl")
+#: Table 2's backbone rows: every registered pose generator.
+BACKBONES = pose_generator_names()
 
 
 @dataclass(frozen=True)
@@ -89,8 +92,8 @@ class AblateConfig:
         categories: Restrict ablations to these categories (empty: all 30).
         subset_seed: Seed of the episode subset (the same subset for every item).
         components_backbone: Generator of the component rows with a reference (one of
-            :data:`ZERO_SHOT_BACKBONES`); ``no_retrieval`` always uses an MLLM (``mllm``, or
-            ``qwen2vl`` when that is the components backbone).
+            :data:`BACKBONES`); ``no_retrieval`` is always the ManipLLM-style MLLM, so only
+            ``mllm_lora`` gives the block one generator (Table 2 says when it does not).
         sweep_backbone: Generator of the top-n and K sweeps (one of :data:`BACKBONES`; the paper
             swept its fine-tuned model).
         qwen2vl_checkpoint: Folder of a local Qwen2-VL checkpoint for ``backbones-qwen2vl``
@@ -107,7 +110,7 @@ class AblateConfig:
     sweep_episodes_per_category: int | None = 3
     categories: tuple[str, ...] = ()
     subset_seed: int = 0
-    components_backbone: str = "transfer"
+    components_backbone: str = "mllm_lora"
     sweep_backbone: str = "transfer"
     qwen2vl_checkpoint: str | None = None
     qwen2vl_adapter: str | None = None
@@ -132,9 +135,9 @@ class AblateConfig:
             unknown = sorted(set(self.categories) - set(category_names()))
             if unknown:
                 raise ConfigError("ablate.categories", "RobMRAG category names", got=unknown)
-        if self.components_backbone not in ZERO_SHOT_BACKBONES:
-            raise ConfigError("ablate.components_backbone",
-                              f"one of {list(ZERO_SHOT_BACKBONES)}", got=self.components_backbone)
+        if self.components_backbone not in BACKBONES:
+            raise ConfigError("ablate.components_backbone", f"one of {list(BACKBONES)}",
+                              got=self.components_backbone)
         if self.sweep_backbone not in BACKBONES:
             raise ConfigError("ablate.sweep_backbone", f"one of {list(BACKBONES)}",
                               got=self.sweep_backbone)

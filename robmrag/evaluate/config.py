@@ -5,9 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from robmrag.errors import ConfigError
+from robmrag.generate.registry import pose_generator_names
 
 SETTINGS = ("zero_shot", "all", "local")
-GENERATORS = ("transfer", "mllm")
+#: Generators the zero-shot setting may run (never fine-tuned on poses).
+GENERATORS = pose_generator_names(zero_shot_only=True)
 
 
 @dataclass(frozen=True)
@@ -15,9 +17,10 @@ class EvaluateConfig:
     """The evaluations of the paper's Table 1.
 
     Attributes:
-        zero_shot_generator: Generator of the zero-shot setting: ``transfer`` (the training-free
-            transfer generator, the honest embedded zero-shot method) or ``mllm`` (the MLLM
-            after its generic pre-training only: never trained on poses).
+        zero_shot_generator: Generator of the zero-shot setting, a registered generator not
+            fine-tuned on poses: ``transfer`` (the training-free transfer generator, the honest
+            embedded zero-shot method), ``mllm`` (the MLLM after its generic pre-training only)
+            or ``qwen2vl`` (``ablate.qwen2vl_checkpoint``).
         checkpoint: A local Qwen2-VL-class checkpoint for the ``mllm`` generator; ``null`` uses the
             embedded model that the ``pretrain`` stage writes (``data/pretrain/seed<s>/model``).
         n_boot: Bootstrap resamples of the pooled intervals.
@@ -31,7 +34,7 @@ class EvaluateConfig:
 
     def __post_init__(self) -> None:
         if self.zero_shot_generator not in GENERATORS:
-            raise ConfigError("evaluate.zero_shot_generator", f"one of {GENERATORS}",
+            raise ConfigError("evaluate.zero_shot_generator", f"one of {list(GENERATORS)}",
                               got=self.zero_shot_generator)
         if self.n_boot < 10:
             raise ConfigError("evaluate.n_boot", "an integer >= 10", got=self.n_boot)

@@ -4,13 +4,14 @@
 observation RGB and the observed instance mask (the simulator's segmentation stands in for an
 off-the-shelf instance segmenter). It never sees the target's category, part, normal or joint.
 
-Generators (``MethodSpec.generator``):
+Generators (``MethodSpec.generator``, a name of :mod:`robmrag.generate.registry`), by kind:
 
 - ``transfer``: the training-free transfer generator (:mod:`robmrag.generate.transfer`);
-- ``mllm``: an MLLM (the embedded small Qwen2-VL-class model, or any local Qwen2-VL checkpoint)
-  prompted with the observation, the refined reference with its pose drawn, its completion frame
-  and the reference values (:mod:`robmrag.generate.prompt`); with ``adapter`` it is the LoRA
-  fine-tuned model of the All / Local settings.
+- ``mllm`` (``mllm``, ``mllm_lora``, ``qwen2vl``): an MLLM (the embedded small Qwen2-VL-class
+  model, or any local Qwen2-VL checkpoint) prompted with the observation, the refined reference
+  with its pose drawn, its completion frame and the reference values
+  (:mod:`robmrag.generate.prompt`); with ``adapter`` it is the LoRA fine-tuned model of the
+  All / Local settings.
 
 2D-only references (robotic / Internet sources) have a contact pixel and an image-plane pull
 arrow but no 3D directions; they skip refinement, and their directions are lifted by a fixed
@@ -35,7 +36,7 @@ class MethodSpec:
 
     Attributes:
         name: Row label, e.g. ``robmrag-transfer``.
-        generator: RobMRAG's generator: ``transfer`` or ``mllm``.
+        generator: RobMRAG's generator, a name of :mod:`robmrag.generate.registry`.
         retrieval: Overrides of the ``retrieval`` section (the ablation switches, top_n).
         refine_k: Overrides ``refine.k`` (the K sweep); ``None`` keeps the section's value.
         checkpoint: MLLM checkpoint folder (the embedded model or a local Qwen2-VL).
@@ -115,24 +116,10 @@ class RobMRAGMethod:
         # the reconstruction (the TRELLIS stand-in) with the profile's lifting stride
         self.lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
         self._dense = None
-        if spec.generator == "transfer":
-            from robmrag.generate.transfer import TransferGenerator
+        from robmrag.generate.registry import build_pose_generator, pose_generator
 
-            self.generator: Any = TransferGenerator(self._dense_encoder())
-        elif spec.generator == "mllm":
-            from robmrag.generate.config import GeneratorConfig
-            from robmrag.generate.mllm import MLLMGenerator, load_mllm
-
-            if not spec.checkpoint:
-                raise ValueError(f"method {spec.name}: the mllm generator needs a checkpoint")
-            gcfg = dataclasses.replace(getattr(P, "generator", None) or GeneratorConfig(),
-                                       checkpoint=spec.checkpoint, adapter=spec.adapter)
-            bundle = load_mllm(spec.checkpoint, adapter=spec.adapter, device=gcfg.device,
-                               dtype=gcfg.dtype, attn_implementation=gcfg.attn_implementation)
-            self.generator = MLLMGenerator(gcfg, bundle=bundle)
-        else:
-            raise ValueError(f"method {spec.name}: unknown generator {spec.generator!r}; "
-                             "expected 'transfer' or 'mllm'")
+        self.generator_kind = pose_generator(spec.generator).kind
+        self.generator: Any = build_pose_generator(P, spec, self._dense_encoder)
 
     # ----------------------------------------------------------------------------- backends
     def _dense_encoder(self) -> Any:
@@ -271,7 +258,7 @@ class RobMRAGMethod:
                 info["refine_note"] = "K = 0: no refinement"
         t2 = time.perf_counter()
         action: PoseAction | None = None
-        if self.spec.generator == "transfer":
+        if self.generator_kind == "transfer":
             if ref is None:
                 info["error"] = "no reference: the transfer generator has nothing to transfer"
             else:

@@ -37,8 +37,8 @@ it). Per record, on its clean observation image ``obs``:
 - candidates: the other train sim records with ``T``'s ``object_name`` and **another instance**
   (the text level at test time matches the object name; an instance is never its own
   reference, as a test instance is never in the KB);
-- ranking, as the retriever's visual and geometric levels but on the KB's **stored** features
-  (no encoder runs): the ``retrieval.top_n`` best by cosine of ``T``'s global ``image_obs``
+- ranking: the retriever's registered ranking levels (:mod:`robmrag.retrieval.levels`, the
+  same code as at test time) on the KB's **stored** features (no encoder runs): the ``retrieval.top_n`` best by cosine of ``T``'s global ``image_obs``
   feature with the candidates' ``image_<visual_field>`` feature (when ``use_cosine``), then by
   Instance Matching Distance of ``T``'s ``dense_obs`` cells under its instance mask against each
   candidate's (``imd_mask_fraction``, ``imd_reduce``; when ``use_imd``); the best
@@ -324,22 +324,38 @@ class _StoredFeatures:
                 self.cells.append(masked_cells(f, grid))
 
     def rank(self, t: int, cands: Sequence[int]) -> list[tuple[int, float, float]]:
-        """``(candidate, imd, cosine)`` best first (the retriever's visual then IMD order)."""
-        from robmrag.retrieval.imd import instance_matching_distance
+        """``(candidate, imd, cosine)`` best first: the retrieval's ranking levels
+        (:func:`robmrag.retrieval.levels.rank`) on stored features, every IMD candidate kept."""
+        from robmrag.retrieval.levels import rank
 
-        idx = list(cands)
-        cos = np.full(len(idx), np.nan)
-        if self.glob is not None and self.vis is not None and idx:
-            cos = self.vis[idx] @ self.glob[t]
-            order = np.argsort(-cos, kind="stable")[: self.cfg.top_n]
-            idx, cos = [idx[k] for k in order], cos[order]
-        imd = np.full(len(idx), np.nan)
-        if self.cells and idx:
-            imd = np.array([instance_matching_distance(self.cells[t], self.cells[c],
-                                                       self.cfg.imd_reduce) for c in idx])
-            order = np.argsort(imd, kind="stable")
-            idx, cos, imd = [idx[k] for k in order], cos[order], imd[order]
-        return [(c, float(d), float(s)) for c, d, s in zip(idx, imd, cos, strict=True)]
+        if not len(cands):
+            return []
+        r = rank(_StoredInputs(self, t), list(cands), self.cfg, keep={"imd": None})
+        nan = np.full(len(r.rows), np.nan)
+        imd, cos = r.scores.get("imd", nan), r.scores.get("image_cosine", nan)
+        return [(int(c), float(d), float(v)) for c, d, v in zip(r.rows, imd, cos, strict=True)]
+
+
+class _StoredInputs:
+    """:class:`~robmrag.retrieval.levels.LevelInputs` of train record ``t`` as the query, its
+    candidates' stored features (rows of :class:`_StoredFeatures`)."""
+
+    def __init__(self, feats: _StoredFeatures, t: int) -> None:
+        self.f, self.t = feats, t
+
+    def query_global(self) -> np.ndarray:
+        assert self.f.glob is not None
+        return self.f.glob[self.t]
+
+    def candidate_visual(self, rows: np.ndarray) -> np.ndarray:
+        assert self.f.vis is not None
+        return self.f.vis[rows]
+
+    def query_cells(self) -> np.ndarray:
+        return self.f.cells[self.t]
+
+    def candidate_cells(self, row: int) -> np.ndarray:
+        return self.f.cells[row]
 
 
 def pose_input(kb: Any, target: Any, reference: Any) -> GenerationInput:

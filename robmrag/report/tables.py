@@ -36,6 +36,7 @@ from robmrag.evaluate.metrics import (
     success_column,
     wilson_interval,
 )
+from robmrag.generate.registry import pose_generator
 
 MEASURED = "measured"
 PAPER = "reported in the paper"
@@ -44,12 +45,6 @@ AVG_COLUMNS = ("seen AVG", "unseen AVG", "seen mean (sample-weighted)",
                "unseen mean (sample-weighted)")
 SETTING_LABELS = {"zero_shot": "Zero-shot", "all": "All", "local": "Local"}
 
-BACKBONE_LABELS = {
-    "transfer": "training-free transfer generator (zero-shot)",
-    "mllm": "embedded MLLM, pre-trained only (zero-shot; stand-in for Qwen2-VL-7B)",
-    "mllm_lora": "embedded MLLM + LoRA (All; stand-in for Qwen2-VL-7B + LoRA)",
-    "qwen2vl": "local Qwen2-VL checkpoint",
-}
 
 
 # ----------------------------------------------------------------------------------- inputs
@@ -365,12 +360,18 @@ def table2(runs: Sequence[AblationRun], paper: dict, delta: float, strict: bool 
             if group == "components":
                 label = p2.get("components", {}).get(name, {}).get("label", name)
             else:
-                label = BACKBONE_LABELS[name]
+                label = pose_generator(name).label
             ok = len(run.rows) > 0
             nums = _seen_unseen(run.rows, delta, strict, n_boot, seed) if ok else empty
             note = run.summary.get("skipped") or ""
             if ok and group == "components" and name == "no_retrieval":
                 note = "ManipLLM-style: the MLLM fine-tuned with no reference (baseline manipllm)"
+                others = sorted({str(r.summary.get("generator")) for r in runs
+                                 if r.item.startswith("components-") and len(r.rows)
+                                 and r.item != run.item} - {"mllm_lora"})
+                if others:
+                    note += (f"; NOT the generator of the rows below ({', '.join(others)}): "
+                             "set ablate.components_backbone: mllm_lora for one generator")
             if ok and run.summary.get("incomplete"):
                 note = f"INCOMPLETE: {run.summary['incomplete']}"
             recs.append({"block": block, "row": label, "source": MEASURED, "item": run.item,

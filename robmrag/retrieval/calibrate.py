@@ -9,7 +9,8 @@ re-encoded):
   mask is the observation, its stored ``image_obs`` feature the global feature;
 - its candidates are the records of the same object name (what a priority-1 match gives) of
   *other instances* (the test set holds other instances of the seen categories), reduced to the
-  visual top-n by ``image_obs(q) . image_ctc`` (the query's ``visual_field``), as in the cascade;
+  visual top-n by ``image_obs(q) . image_ctc`` (the query's ``visual_field``) and ordered by
+  IMD: the cascade's own ranking levels (:mod:`robmrag.retrieval.levels`);
 - the minimum IMD over them is what the cascade would compare with tau_imd.
 
 ``tau_imd`` is the ``quantile`` (default 0.5) of these minima: a reference at least as close as
@@ -28,7 +29,26 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from robmrag.retrieval.imd import instance_matching_distance
+from robmrag.retrieval.levels import rank
+
+
+class _ReplayInputs:
+    """:class:`~robmrag.retrieval.levels.LevelInputs` of a KB record replayed as the query."""
+
+    def __init__(self, retriever: Any, q_feats: np.ndarray, c_feats: np.ndarray, qi: int) -> None:
+        self.r, self.q_feats, self.c_feats, self.qi = retriever, q_feats, c_feats, qi
+
+    def query_global(self) -> np.ndarray:
+        return self.q_feats[self.qi]
+
+    def candidate_visual(self, rows: np.ndarray) -> np.ndarray:
+        return self.c_feats[rows]
+
+    def query_cells(self) -> np.ndarray:
+        return self.r.reference_cells(self.qi)[0]
+
+    def candidate_cells(self, row: int) -> np.ndarray:
+        return self.r.reference_cells(row)[0]
 
 
 def _view_dir(rec: Any) -> np.ndarray | None:
@@ -73,18 +93,15 @@ def imd_replay(retriever: Any, max_queries: int | None = None, seed: int = 0) ->
     rows = []
     for qi in sim:
         g, iid = inst[qi]
-        qc, _ = r.reference_cells(qi)
 
-        def best(cands: list[int], qc: np.ndarray = qc, qi: int = qi) -> tuple[float, int | None]:
+        def best(cands: list[int], qi: int = qi) -> tuple[float, int | None]:
             if not cands:
                 return float("nan"), None
-            ca = np.asarray(cands)
-            cos = c_feats[ca] @ q_feats[qi]
-            top = ca[np.argsort(-cos, kind="stable")[: cfg.top_n]]
-            d = [instance_matching_distance(qc, r.reference_cells(int(j))[0], cfg.imd_reduce)
-                 for j in top]
-            k = int(np.argmin(d))
-            return float(d[k]), int(top[k])
+            ranking = rank(_ReplayInputs(r, q_feats, c_feats, qi), cands, cfg,
+                           keep={"imd": None})
+            if "imd" not in ranking.scores:
+                raise ValueError("imd_replay needs the IMD level on (retrieval.use_imd)")
+            return float(ranking.scores["imd"][0]), int(ranking.rows[0])
 
         others = [j for j in r.sim_group_rows[g] if inst[j][1] != iid]
         same = [j for j in r.sim_group_rows[g] if inst[j][1] == iid and j != qi]

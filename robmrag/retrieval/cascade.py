@@ -1,5 +1,7 @@
 """The hierarchical multimodal retrieval cascade: text priorities -> visual filter -> IMD.
 
+The visual filter and IMD are the registered ranking levels of :mod:`robmrag.retrieval.levels`.
+
 One :class:`Retriever` per process: it loads the encoders, memory-maps the KB's stored features
 (checking that they were computed with the configured encoders), groups the records and builds
 the BM25 index once. :meth:`Retriever.retrieve` then takes a query — the instruction text, the
@@ -27,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from robmrag.retrieval.config import RetrievalConfig
-from robmrag.retrieval.imd import foreground_cells, instance_matching_distance, masked_cells
+from robmrag.retrieval.imd import foreground_cells, masked_cells
+from robmrag.retrieval.levels import rank
 from robmrag.retrieval.text import DenseGroups, SparseIndex
 from robmrag.retrieval.trace import (
     PRIORITY_CROSS,
@@ -107,6 +110,27 @@ class _DenseRows:
         """Row ``i``."""
         j = int(i) if self._rows is None else int(self._rows[int(i)])
         return np.asarray(self._arr[j], dtype=np.float32)
+
+
+class _QueryInputs:
+    """:class:`~robmrag.retrieval.levels.LevelInputs` of a test-time query: the query encoded
+    (lazily, once), the candidates' features stored in the KB."""
+
+    def __init__(self, retriever: Retriever, query: Query) -> None:
+        self.r, self.q = retriever, query
+
+    def query_global(self) -> np.ndarray:
+        return self.q.global_feature
+
+    def candidate_visual(self, rows: np.ndarray) -> np.ndarray:
+        assert self.r.image_feats is not None
+        return self.r.image_feats[rows]
+
+    def query_cells(self) -> np.ndarray:
+        return self.q.cells
+
+    def candidate_cells(self, row: int) -> np.ndarray:
+        return self.r.reference_cells(row)[0]
 
 
 class Query:
@@ -464,45 +488,35 @@ class Retriever:
             tr.refinement_note = "no reference"
             return finish(None, False, [], {})
 
-        # ---------------------------------------------------------------- visual filter
-        img_cos = None
-        if c.use_cosine:
-            assert self.image_feats is not None
-            g = q.global_feature
-            t0 = time.perf_counter()
-            cos = self.image_feats[rows] @ g
-            order = np.argsort(-cos, kind="stable")[: c.top_n]
-            tms["visual"] = _ms(t0)
-            tr.levels["visual"] = {
-                "field": c.visual_field, "top_n": c.top_n, "n_in": int(len(rows)),
-                "kept": self._cand(rows[order], image_cosine=cos[order]),
-            }
-            rows, text_scores, img_cos = rows[order], text_scores[order], cos[order]
-
-        # ---------------------------------------------------------------- geometric matching
-        scores: dict[str, float]
+        # ---------------------------------------------------------------- visual, geometric
+        if c.use_cosine:  # encode first: the levels' timings are their own
+            _ = q.global_feature
         if c.use_imd:
-            qc = q.cells
-            t0 = time.perf_counter()
-            imds = np.empty(len(rows), np.float64)
-            hows = []
-            for j, i in enumerate(rows):
-                rc, how = self.reference_cells(int(i))
-                imds[j] = instance_matching_distance(qc, rc, c.imd_reduce)
-                hows.append(how)
-            order = np.argsort(imds, kind="stable")[: c.imd_top_k]
-            tms["imd"] = _ms(t0)
-            extra = {} if img_cos is None else {"image_cosine": img_cos[order]}
-            kept = self._cand(rows[order], imd=imds[order], **extra)
-            for k, j in zip(kept, order, strict=False):
-                k["mask"] = hows[j]
-            tr.levels["imd"] = {"reduce": c.imd_reduce, "n_in": int(len(rows)),
-                                "query_mask_cells": int(q.mask_cells), "kept": kept,
-                                "tau_imd": c.tau_imd}
-            best = int(order[0])
-            ref_row = int(rows[best])
+            _ = q.cells
+        ranking = rank(_QueryInputs(self, q), rows, c, carry={"text": text_scores})
+        for lv in ranking.levels:
+            tms[lv.name] = round(lv.seconds * 1000.0, 3)
+            kept = self._cand(lv.rows, **{k: v for k, v in lv.scores.items() if k != "text"})
+            if lv.name == "visual":
+                tr.levels["visual"] = {"field": c.visual_field, "top_n": c.top_n,
+                                       "n_in": lv.n_in, "kept": kept}
+            elif lv.name == "imd":
+                for k, i in zip(kept, lv.rows, strict=False):
+                    k["mask"] = self.reference_cells(int(i))[1]
+                tr.levels["imd"] = {"reduce": c.imd_reduce, "n_in": lv.n_in,
+                                    "query_mask_cells": int(q.mask_cells), "kept": kept,
+                                    "tau_imd": c.tau_imd}
+            else:
+                tr.levels[lv.name] = {"n_in": lv.n_in, "kept": kept}
+        rows, rs = ranking.rows, ranking.scores
+        text_scores = rs["text"]
+        img_cos = rs.get("image_cosine")
+        scores: dict[str, float]
+        best = 0
+        if c.use_imd:
+            ref_row = int(rows[0])
             ref = self.records[ref_row]
-            best_imd = float(imds[best])
+            best_imd = float(rs["imd"][0])
             scores = {"imd": best_imd}
             if not ref.has_3d:
                 needs = False
@@ -514,11 +528,10 @@ class Retriever:
             else:
                 needs = True
                 tr.refinement_note = f"IMD {best_imd:.4f} >= tau_imd {c.tau_imd}: refine"
-            ranked = [int(rows[j]) for j in order]
+            ranked = [int(i) for i in rows]
             tr.decision += f"; IMD picks {ref.record_id}"
         else:
             if img_cos is not None:
-                best = 0
                 ranked = [int(i) for i in rows[: c.imd_top_k]]
                 tr.decision += f"; image cosine picks {self.records[int(rows[0])].record_id}"
             else:

@@ -91,10 +91,6 @@ class AblateResult:
     metrics_path: Path
 
 
-#: Backbones that run once per training seed.
-TRAINED_BACKBONES = ("mllm", "mllm_lora")
-
-
 def backbone_spec(P: Any, backbone: str, name: str, retrieval: dict[str, Any] | None = None,
                   refine_k: int | None = None, seed: int | None = None
                   ) -> tuple[MethodSpec | None, str, str | None]:
@@ -102,49 +98,26 @@ def backbone_spec(P: Any, backbone: str, name: str, retrieval: dict[str, Any] | 
 
     Args:
         P: The validated params.
-        backbone: One of :data:`robmrag.evaluate.ablate_config.BACKBONES`.
+        backbone: A generator of :mod:`robmrag.generate.registry`.
         name: The method's row label.
         retrieval: Overrides of the ``retrieval`` section.
         refine_k: Overrides ``refine.k``.
-        seed: The training seed (``mllm`` / ``mllm_lora``; default the first of
-            ``base.train_seeds``).
+        seed: The training seed (default the first of ``base.train_seeds``).
 
     Returns:
         ``(spec, setting, skipped)``: the spec (``None`` when it cannot run here), the setting
         label (``zero_shot`` or ``all``) and the reason it was skipped (or ``None``).
     """
-    from robmrag.generate.checkpoints import adapter, base_checkpoint
+    from robmrag.generate.registry import GeneratorUnavailable, pose_generator
 
-    retrieval = dict(retrieval or {})
+    entry = pose_generator(backbone)
     s = int(P.base.train_seeds[0] if seed is None else seed)
-    if backbone == "transfer":
-        return MethodSpec(name, "transfer", retrieval, refine_k), "zero_shot", None
-    if backbone == "mllm":
-        try:
-            ckpt = P.evaluate.checkpoint or str(base_checkpoint(P, s, name))
-        except FileNotFoundError as e:
-            return None, "zero_shot", f"{e} (or set evaluate.checkpoint)"
-        return MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=ckpt), "zero_shot", None
-    if backbone == "mllm_lora":
-        try:
-            ckpt, ad = str(base_checkpoint(P, s, name)), str(adapter(P, s, name))
-        except FileNotFoundError as e:
-            return None, "all", str(e)
-        return (MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=ckpt, adapter=ad),
-                "all", None)
-    if backbone == "qwen2vl":
-        ckpt, adapter_s = P.ablate.qwen2vl_checkpoint, P.ablate.qwen2vl_adapter
-        setting = "all" if adapter_s else "zero_shot"
-        if not ckpt:
-            return None, setting, ("no local Qwen2-VL checkpoint given "
-                                   "(ablate.qwen2vl_checkpoint: null)")
-        if not Path(ckpt).exists():
-            return None, setting, f"ablate.qwen2vl_checkpoint {ckpt} does not exist"
-        if adapter_s and not Path(adapter_s).exists():
-            return None, setting, f"ablate.qwen2vl_adapter {adapter_s} does not exist"
-        return (MethodSpec(name, "mllm", retrieval, refine_k, checkpoint=ckpt,
-                           adapter=adapter_s), setting, None)
-    raise ValueError(f"unknown backbone {backbone!r}")
+    try:
+        r = entry.resolve(P, s, name)
+    except GeneratorUnavailable as e:
+        return None, "all" if entry.fine_tuned else "zero_shot", str(e)
+    return (MethodSpec(name, backbone, dict(retrieval or {}), refine_k, checkpoint=r.checkpoint,
+                       adapter=r.adapter), r.setting, None)
 
 
 def plan_item(P: Any, name: str) -> Plan:
@@ -183,9 +156,10 @@ def plan_item(P: Any, name: str) -> Plan:
                 raise ValueError(f"ablate item {name}: K={it.value} but refine.offsets lists "
                                  f"only {n_off} offsets")
             k = int(it.value)
+    from robmrag.generate.registry import pose_generator
+
     seeds: tuple[int | None, ...] = (tuple(int(s) for s in P.base.train_seeds)
-                                     if bb in TRAINED_BACKBONES and not (
-                                         bb == "mllm" and P.evaluate.checkpoint) else (None,))
+                                     if pose_generator(bb).per_seed(P) else (None,))
     made = [backbone_spec(P, bb, label, retrieval, k, s) for s in seeds]
     skipped = next((m[2] for m in made if m[2]), None)
     specs = tuple(m[0] for m in made)
@@ -262,6 +236,7 @@ def reuse_rows(P: Any, spec: MethodSpec, seed: int | None, episodes: list[dict],
         The rows file reused (``None`` when the method is no Table 1 setting's, or its rows are
         not there yet).
     """
+    from robmrag.generate.registry import pose_generator
     from robmrag.report.rows import read_rows, rows_path
     from robmrag.stages.evaluate import method_for
 
@@ -282,7 +257,7 @@ def reuse_rows(P: Any, spec: MethodSpec, seed: int | None, episodes: list[dict],
         if not same_method(P, spec, other):
             continue
         src = rows_path(P.base.data_dir, setting,
-                        seed if setting == "all" or other.generator == "mllm" else None)
+                        seed if pose_generator(other.generator).per_seed(P) else None)
         rows = read_rows(src)
         if not len(rows):
             return None

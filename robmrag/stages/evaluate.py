@@ -50,33 +50,35 @@ class EvaluateResult:
 def method_for(P: Any, setting: str, seed: int | None = None) -> MethodSpec:
     """The method a setting evaluates.
 
-    ``zero_shot`` with ``evaluate.zero_shot_generator: mllm`` uses ``evaluate.checkpoint``, else
-    the pretrained-only model of training seed ``seed`` (never trained on a pose). ``all`` /
-    ``local`` use the checkpoint the ``finetune`` stage of ``seed`` started from with its
-    adapter (LoRA + pose head). :mod:`robmrag.generate.checkpoints` resolves both.
+    ``zero_shot`` runs ``evaluate.zero_shot_generator``; ``all`` / ``local`` the fine-tuned
+    ``mllm_lora`` (the checkpoint the ``finetune`` stage of ``seed`` started from, with its LoRA
+    adapter and pose head). The generator registry (:mod:`robmrag.generate.registry`) resolves
+    the files.
+
+    Raises:
+        FileNotFoundError: The setting's model is not there (the message says which stage to
+            run).
     """
-    from robmrag.generate.checkpoints import adapter, base_checkpoint
+    from robmrag.generate.registry import GeneratorUnavailable, pose_generator
 
     s = int(P.base.train_seeds[0] if seed is None else seed)
-    what = f"evaluate@{setting}"
-    if setting == "zero_shot":
-        gen = P.evaluate.zero_shot_generator
-        ckpt = None
-        if gen == "mllm":
-            ckpt = P.evaluate.checkpoint or str(base_checkpoint(P, s, what))
-        return MethodSpec(name=f"robmrag-{gen}", generator=gen, checkpoint=ckpt)
-    if setting in ("all", "local"):
-        return MethodSpec(name="robmrag-mllm-lora", generator="mllm",
-                          checkpoint=str(base_checkpoint(P, s, what)),
-                          adapter=str(adapter(P, s, what)))
-    raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
+    if setting not in SETTINGS:
+        raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
+    gen = P.evaluate.zero_shot_generator if setting == "zero_shot" else "mllm_lora"
+    try:
+        r = pose_generator(gen).resolve(P, s, f"evaluate@{setting}")
+    except GeneratorUnavailable as e:
+        raise FileNotFoundError(str(e)) from e
+    name = f"robmrag-{gen}" if setting == "zero_shot" else "robmrag-mllm-lora"
+    return MethodSpec(name=name, generator=gen, checkpoint=r.checkpoint, adapter=r.adapter)
 
 
 def trained(P: Any, setting: str) -> bool:
     """Whether a setting evaluates a trained generator (so it runs once per training seed)."""
-    return setting in ("all", "local") or (setting == "zero_shot"
-                                           and P.evaluate.zero_shot_generator == "mllm"
-                                           and not P.evaluate.checkpoint)
+    from robmrag.generate.registry import pose_generator
+
+    gen = P.evaluate.zero_shot_generator if setting == "zero_shot" else "mllm_lora"
+    return pose_generator(gen).per_seed(P)
 
 
 from robmrag.report.rows import rows_path  # noqa: E402  (one place)
@@ -125,7 +127,7 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
             out.mkdir(parents=True, exist_ok=True)
             rows.to_json(out / "rows.jsonl", orient="records", lines=True)
         else:
-            extra = model_fingerprint(P, spec) if spec.generator == "mllm" else ""
+            extra = model_fingerprint(P, spec) if spec.checkpoint else ""
             if s is not None:
                 print(f"evaluate@{setting}: training seed {s} ({spec.checkpoint}, adapter "
                       f"{spec.adapter})", flush=True)
@@ -255,7 +257,10 @@ def refinement_figure(P: Any, spec: MethodSpec, rows: pd.DataFrame,
     ep = EpisodeSpec.from_dict(d)
     world = SimWorld(P.scene, gripper_scale=P.rollout.gripper_scale)
     obs = world.reset(load_asset(ep.asset_dir), ep)
-    method = RobMRAGMethod(P, spec if spec.generator == "transfer" else MethodSpec("refine-fig"))
+    from robmrag.generate.registry import pose_generator
+
+    transfer = pose_generator(spec.generator).kind == "transfer"
+    method = RobMRAGMethod(P, spec if transfer else MethodSpec("refine-fig"))
     return method.refinement_example(obs, ep, out)
 
 

@@ -95,8 +95,9 @@ def probe_pose(bundle: Any, P: Any, examples: Sequence[Any], n: int) -> dict[str
 
 
 def losses_figure(log: pd.DataFrame, pre_log: pd.DataFrame | None, batch_size: int,
-                  path: Path) -> Path:
-    """Pretraining loss, ``L_MLM`` and ``L_pose`` (``lambda1 L_point + lambda2 L_dir``) curves.
+                  path: Path, noref_log: pd.DataFrame | None = None) -> Path:
+    """Pretraining loss, ``L_MLM`` and ``L_pose`` (``lambda1 L_point + lambda2 L_dir``) curves;
+    ``noref_log``: the ManipLLM-style adapter's (no reference in the prompt), dashed.
 
     ``L_pose`` is plotted on the steps that had a plain (not masked-number) sample only (it is
     0 by definition on the others).
@@ -127,6 +128,10 @@ def losses_figure(log: pd.DataFrame, pre_log: pd.DataFrame | None, batch_size: i
     ax.set_ylabel("nats")
     ax = axes[1]
     curve(ax, log.step, log.loss_mlm, "tab:blue", "L_MLM")
+    has_noref = noref_log is not None and len(noref_log) > 0
+    if has_noref:
+        curve(ax, noref_log.step, noref_log.loss_mlm, "tab:cyan", "L_MLM, no reference",
+              raw=False, style="--")
     ax.set_yscale("log")
     ax.set_title("2. LoRA fine-tuning: L_MLM (weighted answer CE)", fontsize=9)
     ax.legend(fontsize=8)
@@ -135,6 +140,10 @@ def losses_figure(log: pd.DataFrame, pre_log: pd.DataFrame | None, batch_size: i
     curve(ax, plain.step, plain.loss_point, "tab:orange", "L_point")
     curve(ax, plain.step, plain.loss_dir, "tab:purple", "L_dir", raw=False, style=":")
     curve(ax, plain.step, plain.loss_pose, "tab:red", "L_pose")
+    if has_noref:
+        p2 = noref_log[noref_log.n_mlm < batch_size]
+        curve(ax, p2.step, p2.loss_pose, "tab:brown", "L_pose, no reference (ManipLLM-style)",
+              raw=False, style="--")
     ax.set_yscale("log")
     ax.set_title("2. LoRA: L_pose = l1 L_point + l2 L_dir (L_dir under L_pose)", fontsize=9)
     ax.legend(fontsize=8)
@@ -190,14 +199,16 @@ def run_finetune(P: Any) -> FinetuneResult:
           f"({summary}) in {t_data:.1f}s; training seeds {list(P.base.train_seeds)}", flush=True)
     per_seed: dict[str, dict[str, Any]] = {}
     logs: dict[int, pd.DataFrame] = {}
+    noref_logs: dict[int, pd.DataFrame] = {}
     noref = no_reference_examples(kb, recs) if cfg.no_reference_steps else []
     for s in P.base.train_seeds:
         m, log = _finetune_seed(P, int(s), fd.examples, recs, summary, finetune_dir(P, int(s)))
         if noref:
             ncfg = dataclasses.replace(P.finetune, steps=cfg.no_reference_steps)
-            nm, _ = _finetune_seed(dataclasses.replace(P, finetune=ncfg), int(s), noref, recs,
-                                   {"n_examples": len(noref), "reference": "none"},
-                                   finetune_dir(P, int(s)), "adapter_noref")
+            nm, noref_logs[int(s)] = _finetune_seed(
+                dataclasses.replace(P, finetune=ncfg), int(s), noref, recs,
+                {"n_examples": len(noref), "reference": "none"}, finetune_dir(P, int(s)),
+                "adapter_noref")
             m["no_reference"] = {k: nm[k] for k in ("loss_mlm_final_mean_last10pct",
                                                     "loss_pose_final_mean_last10pct",
                                                     "seconds", "steps", "adapter")}
@@ -224,7 +235,7 @@ def run_finetune(P: Any) -> FinetuneResult:
     METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     pre_csv = pretrain_dir(P, s0) / "log.csv"
     pre_log = pd.read_csv(pre_csv) if pre_csv.is_file() else None
-    fig = losses_figure(logs[s0], pre_log, cfg.batch_size, FIGURE_PATH)
+    fig = losses_figure(logs[s0], pre_log, cfg.batch_size, FIGURE_PATH, noref_logs.get(s0))
     print(f"finetune: done in {metrics['seconds']['total']:.0f}s; final L_pose over seeds "
           f"{metrics['seed_summary']['loss_pose_final_mean_last10pct']}", flush=True)
     return FinetuneResult(logs[s0], metrics, finetune_dir(P, s0) / "adapter", fig)

@@ -168,14 +168,17 @@ def _episodes(proj: Path, n: int = 2) -> list[dict]:
 
 
 def test_every_registered_method_runs_on_the_tiny_kb(built, tmp_path: Path) -> None:
-    """The registry test: every method of robmrag.methods (RobMRAG with its training-free
-    generator, every baseline) builds from its entry and gives one row per episode."""
+    """The registry test: every method of robmrag.methods (every baseline, RobMRAG with every
+    registered generator that has a model here) builds from its entry and gives one row per
+    episode, none of them a crash."""
     import dataclasses
 
     from robmrag.evaluate.method import MethodSpec
     from robmrag.evaluate.runner import evaluate
+    from robmrag.generate.registry import GeneratorUnavailable, pose_generator, pose_generator_names
     from robmrag.methods import list_methods
     from robmrag.sim.success import FAILURE_REASONS
+    from robmrag.stages import run_finetune, run_pretrain
     from robmrag.stages.learn import run_learn
 
     proj, P, _ = built
@@ -191,13 +194,29 @@ def test_every_registered_method_runs_on_the_tiny_kb(built, tmp_path: Path) -> N
         for name in P.baselines.learn:  # the learned baselines train first (a few steps)
             learned = run_learn(P, name)
             assert learned.metrics["samples"] == 4 and len(learned.log) == 3, name
-        for entry in list_methods():
-            options = P.baselines.options.get(entry.name, {})
-            spec = MethodSpec(name=f"registry-{entry.name}", method=entry.name, options=options,
-                              seed=0 if entry.trained else None)
-            rows = evaluate(P, spec, eps, tmp_path / entry.name, "registry", workers=1)
-            assert list(rows.episode_id) == [e["episode_id"] for e in eps], entry.name
-            assert rows.failure.fillna("none").isin(["none", *FAILURE_REASONS]).all(), entry.name
-            assert all(isinstance(b, dict) and b for b in rows.backends), entry.name
+        # the embedded MLLM: pretrained, fine-tuned with and without references (a few steps)
+        run_pretrain(P)
+        fin = run_finetune(P)
+        assert fin.metrics["seeds"]["0"]["no_reference"], "no ManipLLM-style adapter trained"
+        runs = [(e.name, MethodSpec(name=f"registry-{e.name}", method=e.name,
+                                    options=P.baselines.options.get(e.name, {}),
+                                    seed=0 if e.trained else None)) for e in list_methods()]
+        for gen in pose_generator_names():  # RobMRAG with every registered generator
+            try:
+                r = pose_generator(gen).resolve(P, 0, "registry test")
+            except GeneratorUnavailable as e:
+                assert gen == "qwen2vl" and "qwen2vl_checkpoint" in str(e)
+                continue
+            runs.append((f"robmrag-{gen}", MethodSpec(f"registry-robmrag-{gen}", generator=gen,
+                                                      checkpoint=r.checkpoint,
+                                                      adapter=r.adapter)))
+        assert {n for n, _ in runs} >= {e.name for e in list_methods()} | {
+            "robmrag-transfer", "robmrag-mllm", "robmrag-mllm_lora"}
+        for name, spec in runs:
+            rows = evaluate(P, spec, eps, tmp_path / name, "registry", workers=1)
+            assert list(rows.episode_id) == [e["episode_id"] for e in eps], name
+            assert rows.failure.fillna("none").isin(["none", *FAILURE_REASONS]).all(), name
+            assert not rows.failure.isin(["crash", "crashed", "timeout"]).any(), name
+            assert all(isinstance(b, dict) and b for b in rows.backends), name
     finally:
         os.chdir(cwd)

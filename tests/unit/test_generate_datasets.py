@@ -296,3 +296,22 @@ def test_training_is_deterministic_for_a_seed_and_thread_count(tmp_path: Path,
         assert a.keys() == b.keys()
         assert all(torch.equal(a[k], b[k]) for k in a), f"seed {s} is not reproducible"
     assert any(not torch.equal(weights[0][0][k], weights[0][1][k]) for k in weights[0][0])
+
+
+def test_finetune_references_follow_the_registered_ranking_levels(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from robmrag.retrieval import levels
+    from robmrag.retrieval.levels import RankingLevel, _imd_scores
+
+    kb, lib = _kb()
+    recs = train_sim_records(kb, lib)
+    cfg = FinetuneConfig(references_per_target=2)
+    first = finetune_examples(kb, recs, RetrievalConfig(), cfg).picks
+    monkeypatch.setitem(levels.RANKING_LEVELS, "anti_imd", RankingLevel(
+        "anti_imd", switch="use_imd", score="anti_imd", higher_is_better=True,
+        keep=lambda c: None, scores=_imd_scores))
+    again = finetune_examples(kb, recs, RetrievalConfig(), cfg).picks
+    t0 = recs[0].record_id
+    a = [p.reference_id for p in first if p.target_id == t0]
+    b = [p.reference_id for p in again if p.target_id == t0]
+    assert len(a) == 2 and b == a[::-1]  # the worst IMD first: the same ranking code

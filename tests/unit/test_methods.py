@@ -67,3 +67,41 @@ def test_depth_normals_and_protrusion() -> None:
     assert np.unravel_index(np.argmax(bumped), bumped.shape) in {(r, c) for r in range(30, 34)
                                                                   for c in range(30, 34)}
     assert bumped.max() == pytest.approx(0.05, abs=5e-3)
+
+
+def test_pose_generators_are_registered_once_and_resolve_or_say_why(tmp_path) -> None:
+    from robmrag.config import params_from_dict
+    from robmrag.evaluate.ablate_config import BACKBONES
+    from robmrag.generate.registry import (
+        GeneratorUnavailable,
+        pose_generator,
+        pose_generator_names,
+        register_pose_generator,
+    )
+    from robmrag.stages.evaluate import method_for, trained
+
+    assert BACKBONES == pose_generator_names() == ("transfer", "mllm", "mllm_lora", "qwen2vl")
+    assert pose_generator_names(zero_shot_only=True) == ("transfer", "mllm", "qwen2vl")
+    assert "stand-in" in pose_generator("mllm_lora").label
+    with pytest.raises(KeyError, match="registered"):
+        pose_generator("gpt")
+    with pytest.raises(ValueError, match="twice"):
+        register_pose_generator("transfer", kind="transfer", label="x", fine_tuned=False,
+                                per_seed=lambda P: False)(lambda P, s, w: None)
+    with pytest.raises(ConfigError, match="evaluate.zero_shot_generator"):
+        params_from_dict({"evaluate": {"zero_shot_generator": "mllm_lora"}})
+    P = params_from_dict({"base": {"data_dir": str(tmp_path)}, "generator": {"checkpoint": None}})
+    assert method_for(P, "zero_shot").generator == "transfer" and not trained(P, "zero_shot")
+    assert trained(P, "all")
+    with pytest.raises(FileNotFoundError, match="pretrain stage"):
+        method_for(P, "all", 0)
+    with pytest.raises(GeneratorUnavailable, match="qwen2vl_checkpoint"):
+        pose_generator("qwen2vl").resolve(P, 0, "test")
+    (tmp_path / "pretrain" / "seed1" / "model").mkdir(parents=True)
+    (tmp_path / "pretrain" / "seed1" / "model" / "config.json").write_text("{}")
+    (tmp_path / "finetune" / "seed1" / "adapter").mkdir(parents=True)
+    (tmp_path / "finetune" / "seed1" / "adapter" / "adapter_config.json").write_text("{}")
+    spec = method_for(P, "all", 1)
+    assert (spec.generator, spec.checkpoint, spec.adapter) == (
+        "mllm_lora", str(tmp_path / "pretrain" / "seed1" / "model"),
+        str(tmp_path / "finetune" / "seed1" / "adapter"))

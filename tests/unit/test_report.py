@@ -178,7 +178,12 @@ def test_ablate_items_parse_and_subset_is_fixed() -> None:
     assert a == subset_episodes(list(reversed(eps)), 2, seed=0)
     assert len(a) == 60 and a != subset_episodes(eps, 2, seed=1)
     assert len(subset_episodes(eps, None, 0, ("Safe", "Toilet"))) == 12
-    P = params_from_dict({"ablate": {"items": ["backbones-qwen2vl", "k-3", "components-text_cos"]}})
+    items = ["backbones-qwen2vl", "k-3", "components-text_cos"]
+    # the default components backbone (the fine-tuned MLLM) with no adapter: skipped, with why
+    d = plan_item(params_from_dict({"base": {"data_dir": "/nonexistent"},
+                                    "ablate": {"items": items}}), "components-text_cos")
+    assert d.spec is None and d.setting == "all" and "stage first" in d.skipped
+    P = params_from_dict({"ablate": {"items": items, "components_backbone": "transfer"}})
     assert plan_item(P, "backbones-qwen2vl").skipped.startswith("no local Qwen2-VL")
     p = plan_item(P, "k-3")
     assert p.split == "seen" and p.spec is not None and p.spec.refine_k == 3

@@ -370,3 +370,80 @@ def test_tau_imd_calibration_replay(retriever: Retriever) -> None:
     assert 0.0 < out["tau_imd"] <= 2.0
     assert set(out["percentiles"]) == {"imd_same_instance", "imd_other_instance",
                                        "imd_other_object"}
+
+
+# ----------------------------------------------------------------------------- ranking levels
+class _ArrayInputs:
+    def __init__(self, g: np.ndarray, vis: np.ndarray, qc: np.ndarray,
+                 cells: list[np.ndarray]) -> None:
+        self.g, self.vis, self.qc, self.cells = g, vis, qc, cells
+
+    def query_global(self) -> np.ndarray:
+        return self.g
+
+    def candidate_visual(self, rows: np.ndarray) -> np.ndarray:
+        return self.vis[rows]
+
+    def query_cells(self) -> np.ndarray:
+        return self.qc
+
+    def candidate_cells(self, row: int) -> np.ndarray:
+        return self.cells[row]
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def test_ranking_levels_order_keep_and_carry() -> None:
+    from robmrag.retrieval.imd import instance_matching_distance
+    from robmrag.retrieval.levels import RANKING_LEVELS, active_levels, rank
+
+    assert list(RANKING_LEVELS) == ["visual", "imd"]
+    rng = np.random.default_rng(0)
+    n = 9
+    inp = _ArrayInputs(_unit(rng.normal(size=8)), _unit(rng.normal(size=(n, 8))),
+                       _unit(rng.normal(size=(6, 4))),
+                       [_unit(rng.normal(size=(5, 4))) for _ in range(n)])
+    cfg = RetrievalConfig(top_n=5, imd_top_k=3)
+    rows = np.arange(n)[::-1].copy()  # the text level's order
+    r = rank(inp, rows, cfg, carry={"text": rows * 10.0})
+    cos = inp.vis @ inp.g
+    top = rows[np.argsort(-cos[rows], kind="stable")[:5]]
+    imd = {int(i): instance_matching_distance(inp.qc, inp.cells[i], cfg.imd_reduce) for i in top}
+    want = sorted(top.tolist(), key=lambda i: imd[i])[:3]
+    assert r.rows.tolist() == want
+    np.testing.assert_allclose(r.scores["imd"], [imd[i] for i in want])
+    np.testing.assert_allclose(r.scores["image_cosine"], cos[want], rtol=1e-6)
+    assert r.scores["text"].tolist() == [i * 10.0 for i in want]  # carried along
+    assert [lv.name for lv in r.levels] == ["visual", "imd"] and r.levels[1].n_in == 5
+    assert len(rank(inp, rows, cfg, keep={"imd": None}).rows) == 5
+    off = RetrievalConfig(use_cosine=False, use_imd=False)
+    assert active_levels(off) == [] and rank(inp, rows, off).rows.tolist() == rows.tolist()
+
+
+def _anti_imd_level() -> Any:
+    """A level that puts the *worst* IMD first: every consumer of the ranking must follow it."""
+    from robmrag.retrieval.levels import RankingLevel, _imd_scores
+
+    return RankingLevel("anti_imd", switch="use_imd", score="anti_imd", higher_is_better=True,
+                        keep=lambda cfg: None, scores=_imd_scores)
+
+
+def test_cascade_and_calibration_rank_with_the_registered_levels(
+        kb: SyntheticKB, text_encoder: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    from robmrag.retrieval import levels
+    from robmrag.retrieval.calibrate import imd_replay
+
+    img, m = _scene((200, 60, 60), (8, 32, 10, 30))
+    r = _retriever(kb, text_encoder)
+    before = r.retrieve("open the fridge", img, m)
+    replay = imd_replay(r)
+    monkeypatch.setitem(levels.RANKING_LEVELS, "anti_imd", _anti_imd_level())
+    after = r.retrieve("open the fridge", img, m)
+    assert [x.record_id for x in after.ranked] == [x.record_id for x in before.ranked][::-1]
+    assert after.reference.record_id != before.reference.record_id
+    # the replay keeps one candidate per query after the ranking: now the worst, not the best
+    worse = imd_replay(r)
+    assert (worse.imd_other_object.dropna() >= replay.imd_other_object.dropna()).all()
+    assert (worse.imd_other_object.dropna() > replay.imd_other_object.dropna()).any()
