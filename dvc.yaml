@@ -391,6 +391,7 @@ stages:
       - notebooks/90_report.py
       - robmrag/assets
       - robmrag/errors.py
+      - robmrag/generate
       - robmrag/sim
       - robmrag/stages/__init__.py
       - data/evaluate/zero_shot

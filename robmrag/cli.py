@@ -4,7 +4,8 @@
 - ``robmrag bench [sim|retrieval|refine|scaling|faults]``: one JSON line per bench (the first
   three by default); ``faults`` is a soak run that kills workers while episodes run.
 - ``robmrag categories``: the 30 categories and their split.
-- ``robmrag methods``: the registered methods with what each stands in for.
+- ``robmrag methods``: the registered methods with what each stands in for, RobMRAG's
+  registered pose generators and ranking levels.
 """
 
 from __future__ import annotations
@@ -30,9 +31,17 @@ def _cmd_categories(_: argparse.Namespace) -> None:
 def _cmd_methods(_: argparse.Namespace) -> None:
     from robmrag.methods import list_methods
 
+    from robmrag.generate.registry import POSE_GENERATORS
+    from robmrag.retrieval.levels import RANKING_LEVELS
+
     for e in list_methods():
         print(f"{e.name:17s} {'trained' if e.trained else 'training-free':13s} {e.summary}")
         print(f"{'':17s} stands in for: {e.stands_in_for}; differs: {e.differs}")
+    print("\nrobmrag's pose generators (evaluate.zero_shot_generator, ablate backbones):")
+    for g in POSE_GENERATORS.values():
+        print(f"  {g.name:15s} {'fine-tuned' if g.fine_tuned else 'zero-shot':11s} {g.label}")
+    print("robmrag's ranking levels, in order (after the textual level): "
+          + ", ".join(f"{lv.name} ({lv.switch})" for lv in RANKING_LEVELS.values()))
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:

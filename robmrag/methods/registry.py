@@ -86,12 +86,15 @@ def register_method(name: str, *, config: type = NoOptions, summary: str, stands
 
 
 def _load_all() -> None:
-    from robmrag.methods import (  # noqa: F401  (registration)
-        baselines,
-        learned,
-        manipllm,
-        robmrag_method,
-    )
+    """Import every module of :mod:`robmrag.methods` (each registers its entries): a new
+    method is one new module there, nothing else to list."""
+    import importlib
+    import pkgutil
+
+    import robmrag.methods as pkg
+
+    for m in pkgutil.iter_modules(pkg.__path__):
+        importlib.import_module(f"{pkg.__name__}.{m.name}")
 
 
 def get_method(name: str) -> MethodEntry:

@@ -22,6 +22,23 @@ def test_the_registry_lists_robmrag_and_the_baselines() -> None:
         get_method("where3act")
 
 
+def test_robmrag_methods_lists_every_entry(capsys: pytest.CaptureFixture[str]) -> None:
+    import sys
+
+    from robmrag.cli import main
+
+    argv = sys.argv
+    sys.argv = ["robmrag", "methods"]
+    try:
+        main()
+    finally:
+        sys.argv = argv
+    out = capsys.readouterr().out
+    for e in list_methods():
+        assert f"\n{e.name} " in f"\n{out}" and e.stands_in_for in out, e.name
+    assert "mllm_lora" in out and "imd (use_imd)" in out
+
+
 def test_options_are_typed_and_unknown_ones_name_the_key() -> None:
     e = get_method("depth_heuristic")
     assert method_config(e, {"window": 9}, "baselines.options.depth_heuristic").window == 9
