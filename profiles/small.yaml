@@ -237,8 +237,8 @@ evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 1000, worker
 # Table 1's measured baselines (registry names of robmrag/methods; `robmrag methods` lists them), each one
 # baseline@<method> stage on the same test episodes as RobMRAG (or a seeded subset). Field docs:
 # robmrag/evaluate/config.py.
-baselines: {methods: [random_pixel, depth_heuristic, random_reference, ram, where2act, flowbot3d,
-    manipllm],
+baselines: {methods: [random_pixel, depth_heuristic, random_reference, copy_reference, ram,
+    where2act, flowbot3d, manipllm],
   episodes_per_category: null, subset_seed: 0, options: {}, learn: [where2act, flowbot3d],
   n_boot: 1000, workers: null}
 
