@@ -106,9 +106,12 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
         rows = (repo / f"data/evaluate/all/seed{s}/rows.jsonl").read_text().splitlines()[1:]
         assert len(rows) == testset["episodes"]
         assert all(json.loads(r).get("failure") != "crash" for r in rows), rows[:2]
-    # the full method of Table 2 is the zero-shot method: its rows are reused, not re-simulated
+    # the full method of Table 2 is All's (the components share the fine-tuned MLLM): its rows
+    # are reused per seed, not re-simulated
     full = json.loads((repo / "reports/metrics/ablate_components-full.json").read_text())
-    assert full["reused_rows_of"] == {"—": "data/evaluate/zero_shot/rows.jsonl"}, full
+    assert full["generator"] == "mllm_lora", full
+    assert full["reused_rows_of"] == {str(s): f"data/evaluate/all/seed{s}/rows.jsonl"
+                                      for s in seeds}, full
     assert full["n_episodes"] >= 1
     split = json.loads((repo / "reports/metrics/split.json").read_text())
     assert split["ok"] and split["n_test_instances"] >= 6, split
