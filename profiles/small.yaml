@@ -235,11 +235,12 @@ finetune:
 evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 1000, workers: null}
 
 # Table 1's measured baselines (registry names of robmrag/methods; `robmrag methods` lists them), each one
-# baseline@<method> stage on the same test episodes as RobMRAG (or a seeded subset). Field docs:
+# baseline@<method> stage on the same test episodes as RobMRAG, or a seeded subset of them (small: 4 of
+# the 8 per category, the same for every baseline, for the 2-core time budget). Field docs:
 # robmrag/evaluate/config.py.
 baselines: {methods: [random_pixel, depth_heuristic, random_reference, copy_reference, ram,
     where2act, flowbot3d, manipllm],
-  episodes_per_category: null, subset_seed: 0, options: {}, learn: [where2act, flowbot3d],
+  episodes_per_category: 4, subset_seed: 0, options: {}, learn: [where2act, flowbot3d],
   n_boot: 1000, workers: null}
 
 # Table 2 and the top-n / K figure: one DVC stage per item (ablate@<item>), '<group>-<value>' with
