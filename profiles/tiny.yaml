@@ -236,8 +236,9 @@ evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 200, workers
 
 # Table 1's measured baselines (registry names of robmrag/methods; `robmrag methods` lists them), each one
 # baseline@<method> stage on the same test episodes as RobMRAG (or a seeded subset). Field docs:
-# robmrag/evaluate/config.py.
-baselines: {methods: [random_pixel, ram, flowbot3d, manipllm], episodes_per_category: null, subset_seed: 0,
+# robmrag/evaluate/config.py. Tiny: one learned baseline and the MLLM one (the registry test in
+# tests/sim/test_kb_build.py runs every registered method).
+baselines: {methods: [flowbot3d, manipllm], episodes_per_category: null, subset_seed: 0,
   options: {flowbot3d: {samples: 6, steps: 4, batch_size: 2}}, learn: [flowbot3d],
   n_boot: 200, workers: null}
 

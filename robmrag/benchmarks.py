@@ -207,7 +207,7 @@ def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, wor
 
 
 def bench_faults_cli(params_file: str = "params.yaml", n_per_category: int = 8,
-                     workers: int = 2, kill_every_s: float = 6.0, seed: int = 0,
+                     workers: int = 2, kill_every_s: float = 30.0, seed: int = 0,
                      metrics: str | Path = "reports/metrics/bench_faults.json") -> dict:
     """``robmrag bench faults``: a soak run of the worker pool under fire.
 

@@ -29,9 +29,8 @@ def _cmd_categories(_: argparse.Namespace) -> None:
 
 
 def _cmd_methods(_: argparse.Namespace) -> None:
-    from robmrag.methods import list_methods
-
     from robmrag.generate.registry import POSE_GENERATORS
+    from robmrag.methods import list_methods
     from robmrag.retrieval.levels import RANKING_LEVELS
 
     for e in list_methods():
@@ -97,8 +96,10 @@ def main(argv: list[str] | None = None) -> None:
                     help="episodes to time as a fresh process each (the released harness)")
     be.add_argument("--workers-list", type=int, nargs="+", default=[1, 2],
                     help="worker counts of 'scaling' (episodes/s against workers)")
-    be.add_argument("--kill-every", type=float, default=6.0,
-                    help="'faults': seconds between worker kills")
+    be.add_argument("--kill-every", type=float, default=30.0,
+                    help="'faults': seconds between worker kills (keep it above a worker's "
+                         "start-up, about 17 s on 2 cores: kills faster than that never let "
+                         "a replacement finish an episode)")
     be.add_argument("--figure", default=None,
                     help="where 'scaling' / 'retrieval' draw their figure (default "
                          "reports/figures/sim_scaling.png / retrieval_scaling.png)")

@@ -103,16 +103,21 @@ def _pct(x: float) -> float:
 def split_averages(rows: pd.DataFrame, delta: float, strict: bool = True, n_boot: int = 1000,
                    seed: int = 0) -> dict[str, dict[str, float]]:
     """Seen / unseen averages in %: ``category_averaged`` and ``sample_weighted`` with bootstrap
-    95% intervals (``ca_lo``, ``ca_hi``, ``sw_lo``, ``sw_hi``), ``n`` and ``n_categories``."""
+    95% intervals (``ca_lo``, ``ca_hi``, ``sw_lo``, ``sw_hi``); the counts ``n``,
+    ``n_categories`` and ``n_instances`` as they are."""
     if len(rows) == 0:
         nan = {k: math.nan for k in ("category_averaged", "sample_weighted", "ca_lo", "ca_hi",
                                      "sw_lo", "sw_hi")}
-        return {s: {**nan, "n": 0, "n_categories": 0} for s in ("seen", "unseen", "all")}
+        return {s: {**nan, **dict.fromkeys(_COUNTS, 0)} for s in ("seen", "unseen", "all")}
     pool = pooled(rows, delta, strict=strict, n_boot=n_boot, seed=seed)
     out: dict[str, dict[str, float]] = {}
     for split, d in pool.items():
-        out[split] = {k: (_pct(v) if k not in ("n", "n_categories") else v) for k, v in d.items()}
+        out[split] = {k: (v if k in _COUNTS else _pct(v)) for k, v in d.items()}
     return out
+
+
+#: The counts among :func:`split_averages`' values (never turned into percentages).
+_COUNTS = ("n", "n_categories", "n_instances")
 
 
 #: Prefix of a measured baseline's key among Table 1's runs (``baseline:<method>``).
@@ -193,11 +198,18 @@ def table1(settings: Mapping[str, pd.DataFrame], paper: dict, delta: float, stri
         recs.append({"source": MEASURED, "setting": setting, "kind": "ASR %", **asr})
         seeds = f", mean of {len(parts)} training seeds" if parts[0][0] is not None else ""
         index.append(f"{_row_label(setting)} [measured{seeds}]")
-        n = {c: float(pc.loc[c, "n"]) for c in cats}
-        n.update({AVG_COLUMNS[0]: av["seen"]["n"], AVG_COLUMNS[1]: av["unseen"]["n"],
-                  AVG_COLUMNS[2]: av["seen"]["n"], AVG_COLUMNS[3]: av["unseen"]["n"]})
+        # every seed runs the same episodes, except a subset setting (local: the rows whose
+        # contact is on the part) whose episodes differ by seed: then the n row sums over seeds
+        same_n = all(p["n"].equals(pc["n"]) for p in pcs)
+        n = {c: float(pc.loc[c, "n"]) if same_n else float(sum(p.loc[c, "n"] for p in pcs))
+             for c in cats}
+        n_split = {s: av[s]["n"] if same_n else sum(a[s]["n"] for a in avs)
+                   for s in ("seen", "unseen")}
+        n.update({AVG_COLUMNS[0]: n_split["seen"], AVG_COLUMNS[1]: n_split["unseen"],
+                  AVG_COLUMNS[2]: n_split["seen"], AVG_COLUMNS[3]: n_split["unseen"]})
         recs.append({"source": MEASURED, "setting": setting, "kind": "n", **n})
-        index.append(f"{_row_label(setting)} [n episodes]")
+        n_label = "n episodes" if same_n else f"n episodes, summed over the {len(pcs)} seeds"
+        index.append(f"{_row_label(setting)} [{n_label}]")
     for setting, p in (paper.get("table1") or {}).items():
         vals = {c: float(p["categories"][c]) for c in cats}
         vals.update({AVG_COLUMNS[0]: float(p["seen_avg"]), AVG_COLUMNS[1]: float(p["unseen_avg"]),
@@ -214,7 +226,7 @@ def averages_table(settings: Mapping[str, pd.DataFrame], delta: float, strict: b
 
     Columns: ``source``, ``setting``, ``train seed`` (``—`` for an untrained setting; for a
     trained one a row per seed, then ``mean`` whose ``lo`` / ``hi`` are the lowest and highest
-    seed), ``split``, ``average`` (``category-averaged (paper AVG)`` or ``sample-weighted
+    seed and whose counts are each seed's where they differ), ``split``, ``average`` (``category-averaged (paper AVG)`` or ``sample-weighted
     (released)``), ``ASR %``, ``lo``, ``hi`` (clustered bootstrap 95%), ``n episodes``,
     ``n categories``, ``n instances``. The paper's AVG values (no interval) follow as
     :data:`PAPER` rows.
@@ -238,12 +250,13 @@ def averages_table(settings: Mapping[str, pd.DataFrame], delta: float, strict: b
                                  "n instances": a.get("n_instances", math.nan)})
                 if len(avs) > 1:
                     v = [av[split][key] for _, av in avs]
-                    a = avs[0][1][split]
+                    each = [av[split] for _, av in avs]
                     recs.append({"source": MEASURED, "setting": setting, "train seed": "mean",
                                  "split": split, "average": kind, "ASR %": _mean(v),
-                                 "lo": min(v), "hi": max(v), "n episodes": a["n"],
-                                 "n categories": a["n_categories"],
-                                 "n instances": a.get("n_instances", math.nan)})
+                                 "lo": min(v), "hi": max(v),
+                                 "n episodes": _n_runs([a["n"] for a in each]),
+                                 "n categories": _n_runs([a["n_categories"] for a in each]),
+                                 "n instances": _n_runs([a.get("n_instances", 0) for a in each])})
     for setting, p in ((paper or {}).get("table1") or {}).items():
         for split in ("seen", "unseen"):
             recs.append({"source": PAPER, "setting": setting, "train seed": "—", "split": split,
@@ -306,6 +319,18 @@ def _seen_unseen(rows: pd.DataFrame, delta: float, strict: bool, n_boot: int, se
     return out
 
 
+def seed_pairs(rows: pd.DataFrame, reference: pd.DataFrame
+               ) -> list[tuple[pd.DataFrame, pd.DataFrame]]:
+    """The (rows, reference) pairs a paired difference compares, one episode row on each side:
+    seed with the same seed when both are trained over seeds, a one-run side against each seed
+    of the other, and the two runs when neither has seeds."""
+    a, b = seed_parts(rows), seed_parts(reference)
+    if a[0][0] is not None and b[0][0] is not None:
+        ref = dict(b)
+        return [(r, ref[s]) for s, r in a if s in ref]
+    return [(r, q) for _, r in a for _, q in b]
+
+
 def _paired_cells(run: AblationRun | None, ref: AblationRun | None, delta: float, strict: bool,
                   n_boot: int, seed: int) -> dict[str, Any]:
     """Paired-difference cells of ``run`` against ``ref`` (the full method): per split
@@ -317,17 +342,37 @@ def _paired_cells(run: AblationRun | None, ref: AblationRun | None, delta: float
         return cols
     if run.item == ref.item:
         return {**cols, "Δ seen 95% CI": "(reference)", "Δ unseen 95% CI": "(reference)"}
-    parts = [r for _, r in seed_parts(run.rows)]
+    pairs = seed_pairs(run.rows, ref.rows)
     for split in ("seen", "unseen"):
-        ds = [paired_difference(r, ref.rows, delta, strict, n_boot, seed, split) for r in parts]
+        ds = [paired_difference(a, b, delta, strict, n_boot, seed, split) for a, b in pairs]
         ds = [d for d in ds if d["n_pairs"]]
         if ds:
             cols[f"Δ {split} (pp)"] = _mean([d["diff"] for d in ds])
             cols[f"Δ {split} 95% CI"] = " ".join(f"[{d['lo']:+.1f}, {d['hi']:+.1f}]" for d in ds)
-    ds = [paired_difference(r, ref.rows, delta, strict, n_boot, seed) for r in parts]
+    ds = [d for d in (paired_difference(a, b, delta, strict, n_boot, seed) for a, b in pairs)
+          if d["n_pairs"]]
+    if not ds:  # no episode (or no training seed) in common
+        return cols
     cols.update({"McNemar p": max(d["mcnemar_p"] for d in ds),
                  "MDE (pp)": _mean([d["mde"] for d in ds]), "pairs": ds[0]["n_pairs"]})
     return cols
+
+
+_NO_PAIRS = {"diff": math.nan, "lo": math.nan, "hi": math.nan, "mcnemar_p": math.nan,
+             "mde": math.nan, "n_pairs": 0}
+
+
+def _paired_over_seeds(rows: pd.DataFrame, reference: pd.DataFrame, delta: float, strict: bool,
+                       n_boot: int, seed: int) -> dict[str, float]:
+    """One paired difference over :func:`seed_pairs`: the mean difference and MDE, the widest
+    of the pairs' intervals and the largest McNemar p (one pair: that pair's)."""
+    ds = [d for d in (paired_difference(a, b, delta, strict, n_boot, seed)
+                      for a, b in seed_pairs(rows, reference)) if d["n_pairs"]]
+    if not ds:
+        return {**_NO_PAIRS}
+    return {"diff": _mean([d["diff"] for d in ds]), "lo": min(d["lo"] for d in ds),
+            "hi": max(d["hi"] for d in ds), "mcnemar_p": max(d["mcnemar_p"] for d in ds),
+            "mde": _mean([d["mde"] for d in ds]), "n_pairs": ds[0]["n_pairs"]}
 
 
 def _generator_label(run: AblationRun) -> str:
@@ -465,13 +510,12 @@ def sweep_table(runs: Sequence[AblationRun], delta: float, strict: bool = True,
             continue
         ref = refs.get(group)
         if ref is None:
-            pd_ = {"diff": math.nan, "lo": math.nan, "hi": math.nan, "mcnemar_p": math.nan,
-                   "mde": math.nan, "n_pairs": 0}
+            pd_ = {**_NO_PAIRS}
         elif ref.item == run.item:
             pd_ = {"diff": 0.0, "lo": 0.0, "hi": 0.0, "mcnemar_p": math.nan, "mde": math.nan,
                    "n_pairs": len(run.rows)}
         else:
-            pd_ = paired_difference(run.rows, ref.rows, delta, strict, n_boot, seed)
+            pd_ = _paired_over_seeds(run.rows, ref.rows, delta, strict, n_boot, seed)
         rows = _executed(run.rows, strict)
         k, n = int(rows[col].sum()), int(len(rows))
         lo, hi = wilson_interval(k, n)
@@ -493,6 +537,12 @@ def sweep_table(runs: Sequence[AblationRun], delta: float, strict: bool = True,
 
 
 # ----------------------------------------------------------------------------------- outcomes
+def _n_runs(counts: Sequence[int]) -> int | str:
+    """Episodes per run: the count when every training seed ran as many, else each seed's
+    (``38/14/30``: local keeps a different subset of All's episodes per seed)."""
+    return counts[0] if len(set(counts)) == 1 else "/".join(str(c) for c in counts)
+
+
 def failure_table(settings: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """Why episodes failed, per setting: the share (%) of episodes of each outcome (``success``
     or a failure reason of :data:`robmrag.sim.success.FAILURE_REASONS`), averaged over training
@@ -510,7 +560,7 @@ def failure_table(settings: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
             vc = r.failure.fillna("success").value_counts()
             for k in set(vc.index) | set(shares):
                 shares.setdefault(str(k), []).append(100.0 * float(vc.get(k, 0)) / len(r))
-        rec = {"setting": setting, "n": len(parts[0][1]),
+        rec = {"setting": setting, "n": _n_runs([len(r) for _, r in parts]),
                "seeds": len(parts) if parts[0][0] is not None else "—"}
         rec.update({k: _mean(v) for k, v in shares.items()})
         recs.append(rec)
@@ -541,8 +591,8 @@ def delta_table(settings: Mapping[str, pd.DataFrame], deltas: Sequence[float],
                     if len(r) and col in r:
                         vals.append(100.0 * float(r[col].mean()))
                 rec[f"ASR % at delta {d:g}"] = _mean(vals)
-            rec["n"] = int((parts[0][1].split == split).sum()) if split != "all" else len(
-                parts[0][1])
+            rec["n"] = _n_runs([int((r.split == split).sum()) if split != "all" else len(r)
+                                for _, r in parts])
             recs.append(rec)
     return pd.DataFrame(recs)
 
@@ -582,7 +632,8 @@ def reference_sources(rows: pd.DataFrame) -> dict[str, int]:
 
 # ----------------------------------------------------------------------------------- rendering
 #: Columns shown as integers.
-INT_COLUMNS = frozenset({"n", "successes", "n categories", "n episodes", "n seen", "n unseen",
+INT_COLUMNS = frozenset({"n", "successes", "n categories", "n episodes", "n instances", "n seen",
+                         "n unseen", "seeds",
                          "episodes/category", "value", "pairs"})
 
 

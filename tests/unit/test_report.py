@@ -63,6 +63,38 @@ def test_table1_has_30_categories_in_order_then_both_averages() -> None:
     assert n[seen[0]] == 9 and n[unseen[1]] == 1
 
 
+def test_table1_n_row_of_seeds_with_different_episodes_sums_them() -> None:
+    """Local keeps, per training seed, the rows whose contact is on the part: its seeds have
+    different episodes, so its n row is their sum (and says so); seeds with the same episodes
+    keep the per-seed n."""
+    cats = category_names()
+    a = _rows({cats[0]: 4, cats[1]: 2}, {cats[0]: 1.0, cats[1]: 0.0}).assign(train_seed=0)
+    b = _rows({cats[0]: 1}, {cats[0]: 0.0}).assign(train_seed=1)
+    t1 = tables.table1({"local": pd.concat([a, b])}, {}, 0.01, n_boot=20)
+    n = t1[t1.kind == "n"].iloc[0]
+    assert n.name.endswith("[n episodes, summed over the 2 seeds]")
+    assert n[cats[0]] == 5 and n[cats[1]] == 2
+    asr = t1[t1.kind == "ASR %"].iloc[0]
+    assert asr[cats[0]] == pytest.approx(50.0) and asr[cats[1]] == pytest.approx(0.0)
+    same = tables.table1({"all": pd.concat([a, a.assign(train_seed=1)])}, {}, 0.01, n_boot=20)
+    n_same = same[same.kind == "n"].iloc[0]
+    assert n_same.name.endswith("[n episodes]") and n_same[cats[0]] == 4
+
+
+def test_outcome_tables_give_each_seeds_n_when_they_differ() -> None:
+    cats = category_names()
+    a = _rows({cats[0]: 4}, {cats[0]: 0.5}).assign(train_seed=0)
+    b = _rows({cats[0]: 2}, {cats[0]: 0.5}).assign(train_seed=1)
+    f = tables.failure_table({"local": pd.concat([a, b]), "zero_shot": a.drop(columns="train_seed")})
+    assert list(f.n) == ["4/2", 4] and list(f.seeds) == [2, "—"]
+    assert f.iloc[0]["success"] == pytest.approx(50.0)
+    d = tables.delta_table({"local": pd.concat([a, b])}, [0.01]).set_index("split")
+    assert d.loc["all", "n"] == "4/2" and d.loc["unseen", "n"] == 0
+    avg = tables.averages_table({"local": pd.concat([a, b])}, 0.01, n_boot=20)
+    mean = avg[(avg["train seed"] == "mean") & (avg.split == "seen")].iloc[0]
+    assert mean["n episodes"] == "4/2" and mean["n categories"] == 1
+
+
 def test_paper_rows_are_separate_labelled_and_verbatim() -> None:
     paper = tables.load_paper(PAPER)
     rows = _all_categories()
@@ -87,11 +119,17 @@ def test_paper_rows_are_separate_labelled_and_verbatim() -> None:
 
 
 def test_averages_table_has_intervals_both_ways() -> None:
-    avg = tables.averages_table({"zero_shot": _all_categories(4, 0.5)}, 0.01, n_boot=50,
+    rows = _all_categories(4, 0.5)
+    rows["instance_id"] = [f"{c}-{i % 2}" for i, c in enumerate(rows.category)]
+    avg = tables.averages_table({"zero_shot": rows}, 0.01, n_boot=50,
                                 paper=tables.load_paper(PAPER))
     m = avg[avg.source == tables.MEASURED]
     assert set(m.average) == {"category-averaged (paper AVG)", "sample-weighted (released)"}
     assert ((m.lo <= m["ASR %"]) & (m["ASR %"] <= m.hi)).all()
+    # counts stay counts: 2 instances per category, 4 episodes each
+    seen = m[m.split == "seen"].iloc[0]
+    assert seen["n instances"] == 40 and seen["n episodes"] == 80
+    assert tables.to_markdown(m).count("| 40 ") >= 1
     assert (avg.source == tables.PAPER).sum() == 6
 
 
@@ -115,6 +153,23 @@ def test_table2_keeps_skipped_rows_and_paper_rows_apart() -> None:
     p = t2[t2.source == tables.PAPER]
     assert len(p) == 5 + 3
     assert p[p.row == "Full MRAG (w/ 3D Pose Align)"].iloc[0]["unseen ASR % (cat-avg)"] == 43.53
+
+
+def test_paired_differences_pair_each_training_seed_with_its_own() -> None:
+    """A trained row against the trained full method: seed s against seed s (the same episodes
+    once each), never against the other seeds' rows; a one-run row against every seed."""
+    seeds = [_all_categories(2, r).assign(train_seed=s) for s, r in ((0, 0.5), (1, 1.0))]
+    full = pd.concat(seeds)
+    runs = [_run("components-full", "components", "full", full),
+            _run("components-text_cos", "components", "text_cos", full.copy()),
+            _run("backbones-transfer", "backbones", "transfer", _all_categories(2, 1.0))]
+    m = tables.table2(runs, {}, 0.01, n_boot=50).set_index("item")
+    same = m.loc["components-text_cos"]
+    assert same["Δ seen (pp)"] == 0.0 and same["Δ seen 95% CI"] == "[+0.0, +0.0] [+0.0, +0.0]"
+    assert same["pairs"] == 60 and same["McNemar p"] == 1.0  # 30 categories x 2, per seed
+    one = m.loc["backbones-transfer"]  # 100% against seeds at 50% and 100%
+    assert one["Δ seen (pp)"] == pytest.approx(25.0) and one["pairs"] == 60
+    assert tables.seed_pairs(full, _all_categories(2, 1.0))[1][0]["train_seed"].eq(1).all()
 
 
 def test_markdown_latex_and_sweep_figure(tmp_path: Path) -> None:
