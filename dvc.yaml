@@ -26,7 +26,6 @@ stages:
       - data/assets
       - reports/figures/assets_gallery.png:
           cache: false
-    metrics:
       - reports/metrics/assets.json:
           cache: false
 
@@ -58,7 +57,6 @@ stages:
           persist: true
       - reports/figures/testset_samples.png:
           cache: false
-    metrics:
       - reports/metrics/testset.json:
           cache: false
 
@@ -99,7 +97,6 @@ stages:
           cache: false
       - reports/figures/split.png:
           cache: false
-    metrics:
       - reports/metrics/kb.json:
           cache: false
       - reports/metrics/split.json:
@@ -135,7 +132,6 @@ stages:
       - data/pretrain
       - reports/figures/pretrain_loss.png:
           cache: false
-    metrics:
       - reports/metrics/pretrain.json:
           cache: false
 
@@ -172,7 +168,6 @@ stages:
       - data/finetune
       - reports/figures/finetune_losses.png:
           cache: false
-    metrics:
       - reports/metrics/finetune.json:
           cache: false
 
@@ -226,7 +221,6 @@ stages:
             persist: true
         - reports/tables/evaluate_${key}.md:
             cache: false
-      metrics:
         - reports/metrics/evaluate_${key}.json:
             cache: false
 
@@ -269,7 +263,6 @@ stages:
         - data/learned/${item}
         - reports/figures/learn_${item}.png:
             cache: false
-      metrics:
         - reports/metrics/learn_${item}.json:
             cache: false
 
@@ -320,7 +313,6 @@ stages:
       outs:
         - data/baselines/${item}:
             persist: true
-      metrics:
         - reports/metrics/baseline_${item}.json:
             cache: false
 
@@ -379,7 +371,6 @@ stages:
       outs:
         - data/ablate/${item}:
             persist: true
-      metrics:
         - reports/metrics/ablate_${item}.json:
             cache: false
 
@@ -444,6 +435,53 @@ stages:
           cache: false
       - reports/report.html:
           cache: false
-    metrics:
       - reports/metrics/report.json:
           cache: false
+      - reports/plots:
+          cache: false
+    # the headline numbers that `dvc metrics show` / `dvc metrics diff` print (every stage's
+    # detailed metrics file above is a plain output: reports/metrics/<stage>.json)
+    metrics:
+      - reports/metrics/summary.json:
+          cache: false
+
+# `dvc plots show` / `dvc plots diff`: the sweeps, the per-category results and the loss curves
+# (data the report, pretrain, finetune and learn stages write).
+plots:
+  - ASR vs top-n (seen split, sweep backbone):
+      template: linear
+      x: value
+      y:
+        reports/plots/sweep_top_n.csv: asr
+      x_label: top-n
+      y_label: ASR (%)
+  - ASR vs K (seen split, sweep backbone):
+      template: linear
+      x: value
+      y:
+        reports/plots/sweep_k.csv: asr
+      x_label: K
+      y_label: ASR (%)
+  - ASR per category (RobMRAG zero-shot and All, seed means):
+      template: bar_horizontal
+      x:
+        reports/plots/per_category.csv: zero_shot
+      y:
+        reports/plots/per_category.csv: category
+      x_label: ASR (%)
+  - Pretraining loss (seed 0):
+      template: linear
+      x: step
+      y:
+        data/pretrain/seed0/log.csv: loss
+  - Fine-tuning loss (seed 0, All adapter):
+      template: linear
+      x: step
+      y:
+        data/finetune/seed0/log.csv: [loss, loss_mlm, loss_pose]
+  - Learned baselines' loss (seed 0):
+      template: linear
+      x: step
+      y:
+        data/learned/where2act/seed0/log.csv: loss
+        data/learned/flowbot3d/seed0/log.csv: loss

@@ -49,6 +49,10 @@ class BaseConfig:
             2 cores and well above a fresh worker's first picture (up to about 20 s on lavapipe).
         task_retries: A task whose worker process dies is retried this many times on a fresh
             worker, then recorded as ``crashed`` with the worker's exit code or signal.
+        reference_cache: Keep RobMRAG's retrieved, refined reference of every observation in
+            ``<data_dir>/cache/references`` and reuse it across training seeds, settings and
+            ablation items that share the retrieval and refinement settings (content-addressed:
+            the rows are the same either way; :mod:`robmrag.evaluate.reference_cache`).
     """
 
     profile: str = "small"
@@ -61,6 +65,7 @@ class BaseConfig:
     train_threads: int = 2
     task_timeout_s: float = 120.0
     task_retries: int = 2
+    reference_cache: bool = True
 
     def __post_init__(self) -> None:
         if self.workers < 1:

@@ -112,6 +112,7 @@ def run_stage(
             progress_bar=False,
             cwd=str(Path.cwd()),
             stdout_file=sys.stdout if not log_output else None,
+            kernel_manager_class=ipc_kernel_manager(),
         )
     finally:
         tmp_in.unlink(missing_ok=True)
@@ -120,6 +121,20 @@ def run_stage(
     if html is not None:
         export_html(out, html)
     return out
+
+
+def ipc_kernel_manager() -> type:
+    """The kernel manager of a stage: the notebook's kernel talks over Unix sockets in Jupyter's
+    runtime folder, not TCP on loopback (ipykernel warns of unencrypted TCP at every start,
+    noise that hid real warnings in the terminal; nothing outside the user's account can reach
+    a socket there)."""
+    from jupyter_client.manager import AsyncKernelManager
+    from traitlets import CaselessStrEnum
+
+    class IPCKernelManager(AsyncKernelManager):
+        transport = CaselessStrEnum(["tcp", "ipc"], default_value="ipc", config=True)
+
+    return IPCKernelManager
 
 
 def export_html(notebook: Path, html: Path, exclude_input: bool = True) -> Path:

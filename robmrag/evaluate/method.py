@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from robmrag.evaluate.reference_cache import CachedReference
 from robmrag.sim.types import EpisodeSpec, Observation, PoseAction
 
 
@@ -209,13 +210,60 @@ class RobMRAGMethod:
                                title=f"{episode.instruction!r}: reference {ref.record_id}, "
                                      f"K={len(self.offsets)}, chosen k={rr.chosen + 1 if rr.chosen >= 0 else 'original'}")
 
-    def predict(self, obs: Observation, episode: EpisodeSpec) -> tuple[PoseAction | None, dict]:
-        """The method's pose for one observation, and what it did (for the evaluation row)."""
-        from robmrag.refine.align import draw_pose, refine_reference
+    def _cache_context(self) -> str:
+        """The key part shared by every query of this method (:mod:`.reference_cache`)."""
+        import dataclasses
+        import hashlib
+        from pathlib import Path
 
-        if not hasattr(self, "_backends"):
-            self._backends = self.backends()
-        info: dict[str, Any] = {"method": self.spec.name, "backends": self._backends}
+        from robmrag.evaluate.reference_cache import context_key
+        from robmrag.evaluate.runner import EVALUATION_CODE
+
+        index = Path(self.kb.root) / "index.parquet"
+        return context_key({
+            "retrieval": dataclasses.asdict(self.retriever.cfg),
+            "encoders": dataclasses.asdict(self.P.encoders),
+            "refine": dataclasses.asdict(self.P.refine), "offsets": self.offsets,
+            "kb": hashlib.sha256(index.read_bytes()).hexdigest() if index.exists() else
+            str(self.kb.root),
+        }, EVALUATION_CODE)
+
+    def _reference_cache(self) -> Any:
+        if not hasattr(self, "_cache"):
+            self._cache = None
+            if self.P.base.reference_cache and getattr(self.kb, "root", None) is not None:
+                from pathlib import Path
+
+                from robmrag.evaluate.reference_cache import ReferenceCache
+
+                self._cache = ReferenceCache(Path(self.P.base.data_dir) / "cache" / "references")
+                self._cache_ctx = self._cache_context()
+        return self._cache
+
+    def condition(self, obs: Observation, episode: EpisodeSpec) -> CachedReference:
+        """Retrieve a reference for the observation and refine it: what the generator is given
+        besides the observation. Served from the reference cache when one is on and holds it
+        (``info["reference_cache"]``: ``hit`` or ``miss``)."""
+        from robmrag.evaluate.reference_cache import entry_key
+
+        cache = self._reference_cache()
+        key = None
+        if cache is not None:
+            key = entry_key(self._cache_ctx, episode.instruction, obs.rgb, obs.object_mask)
+            got = cache.get(key)
+            if got is not None:
+                got.info["reference_cache"] = "hit"
+                return got
+        c = self._condition(obs, episode)
+        if cache is not None and key is not None:
+            cache.put(key, c)
+            c.info["reference_cache"] = "miss"
+        return c
+
+    def _condition(self, obs: Observation, episode: EpisodeSpec) -> CachedReference:
+        from robmrag.refine.align import refine_reference
+
+        info: dict[str, Any] = {}
         t0 = time.perf_counter()
         q = self.retriever.query(episode.instruction, obs.rgb, obs.object_mask)
         res = self.retriever.retrieve(episode.instruction, obs.rgb, obs.object_mask, query=q)
@@ -228,13 +276,9 @@ class RobMRAGMethod:
         ref = res.reference
         info["reference_category"] = None if ref is None else ref.category
         t1 = time.perf_counter()
-        ref_img = ref_px = up = fwd = None
-        suc = None
+        out = CachedReference(reference_id=None if ref is None else ref.record_id, info=info)
         if ref is not None:
             ref_px = (float(ref.contact_px[0]), float(ref.contact_px[1]))
-            ref_img = self.kb.image(ref, "obs")
-            if "suc" in ref.images:
-                suc = self.kb.image(ref, "suc")
             if ref.has_3d:
                 up, fwd = np.asarray(ref.up_cam), np.asarray(ref.forward_cam)
             else:
@@ -252,10 +296,36 @@ class RobMRAGMethod:
                             refine_ms=rr.timings.get("total", 0.0) * 1000.0,
                             refine_parts_ms={k: round(v * 1000.0, 2) for k, v in
                                              rr.timings.items() if k != "total"})
-                ref_img, ref_px, up, fwd = rr.image, rr.contact_px, np.asarray(rr.up_cam), \
-                    np.asarray(rr.fwd_cam)
+                if rr.chosen >= 0:
+                    out.image = np.asarray(rr.image)
+                ref_px, up, fwd = rr.contact_px, np.asarray(rr.up_cam), np.asarray(rr.fwd_cam)
             elif ref.has_3d and res.needs_refinement:
                 info["refine_note"] = "K = 0: no refinement"
+            out.contact_px = (float(ref_px[0]), float(ref_px[1]))
+            out.up = tuple(float(x) for x in up)  # type: ignore[assignment]
+            out.fwd = tuple(float(x) for x in fwd)  # type: ignore[assignment]
+        info["retrieval_total_ms"] = (t1 - t0) * 1000.0
+        info["refine_total_ms"] = (time.perf_counter() - t1) * 1000.0
+        return out
+
+    def predict(self, obs: Observation, episode: EpisodeSpec) -> tuple[PoseAction | None, dict]:
+        """The method's pose for one observation, and what it did (for the evaluation row)."""
+        from robmrag.refine.align import draw_pose
+
+        if not hasattr(self, "_backends"):
+            self._backends = self.backends()
+        info: dict[str, Any] = {"method": self.spec.name, "backends": self._backends}
+        t0 = time.perf_counter()
+        c = self.condition(obs, episode)
+        info.update(c.info)
+        ref = None if c.reference_id is None else self.kb.get(c.reference_id)
+        ref_img = ref_px = up = fwd = None
+        suc = None
+        if ref is not None:
+            ref_img = c.image if c.image is not None else self.kb.image(ref, "obs")
+            if "suc" in ref.images:
+                suc = self.kb.image(ref, "suc")
+            ref_px, up, fwd = c.contact_px, np.asarray(c.up), np.asarray(c.fwd)
         t2 = time.perf_counter()
         action: PoseAction | None = None
         if self.generator_kind == "transfer":
@@ -289,6 +359,7 @@ class RobMRAGMethod:
             else:
                 info["error"] = f"unparseable answer: {g.parse.error}"
         info["generate_ms"] = (time.perf_counter() - t2) * 1000.0
-        info["refine_total_ms"] = (t2 - t1) * 1000.0
+        # on a cache hit the retrieval and refinement times are those of the run that computed
+        # them; predict_ms is this call's (the cache read instead)
         info["predict_ms"] = (time.perf_counter() - t0) * 1000.0
         return action, info

@@ -84,18 +84,37 @@ def cluster_bootstrap(clusters: list[list[np.ndarray]], n_boot: int, seed: int =
         then each drawn instance's episodes (with replacement).
     """
     rng = np.random.default_rng(seed)
-    sw, ca = np.empty(n_boot), np.empty(n_boot)
-    for b in range(n_boot):
-        total, count, means = 0.0, 0, []
-        for insts in clusters:
-            picks = rng.integers(0, len(insts), len(insts))
-            vals = [insts[i][rng.integers(0, len(insts[i]), len(insts[i]))] for i in picks]
-            s = float(sum(v.sum() for v in vals))
-            n = sum(len(v) for v in vals)
-            total, count = total + s, count + n
-            means.append(s / n if n else math.nan)
-        sw[b] = total / count if count else math.nan
-        ca[b] = float(np.nanmean(means)) if means else math.nan
+    total, count = np.zeros(n_boot), np.zeros(n_boot)
+    means = []
+    for insts in clusters:
+        m = len(insts)
+        if m == 0:
+            continue
+        lens = np.array([len(v) for v in insts])
+        width = max(1, int(lens.max()))
+        pad = np.zeros((m, width))
+        for i, v in enumerate(insts):
+            pad[i, : len(v)] = v
+        picks = rng.integers(0, m, (n_boot, m))  # instances, with replacement
+        n_eps = lens[picks]  # (n_boot, m): each drawn instance's episode count
+        # each drawn instance's episodes, with replacement: index floor(u * n) < n
+        j = np.minimum((rng.random((n_boot, m, width)) * n_eps[..., None]).astype(np.int64),
+                       width - 1)
+        valid = np.arange(width) < n_eps[..., None]
+        s = (pad[picks[..., None], j] * valid).sum(axis=(1, 2))
+        n = n_eps.sum(axis=1)
+        total, count = total + s, count + n
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means.append(np.where(n > 0, s / np.maximum(n, 1), np.nan))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sw = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+    if means:
+        stacked = np.stack(means)
+        ok = ~np.isnan(stacked)
+        ca = np.where(ok.any(0), np.where(ok, stacked, 0).sum(0) / np.maximum(ok.sum(0), 1),
+                      np.nan)
+    else:
+        ca = np.full(n_boot, np.nan)
     return sw, ca
 
 
@@ -173,6 +192,15 @@ def mcnemar_p(b: int, c: int) -> float:
     return float(min(1.0, 2.0 * binom.cdf(min(b, c), n, 0.5)))
 
 
+def mcnemar_min_discordant(alpha: float = 0.05) -> int:
+    """The fewest discordant pairs, all one way, that McNemar's exact test calls significant at
+    ``alpha`` (6 at 5%): a paired difference below ``6 / n_pairs`` is never detectable."""
+    k = 1
+    while mcnemar_p(k, 0) >= alpha:
+        k += 1
+    return k
+
+
 def paired_difference(rows: pd.DataFrame, reference: pd.DataFrame, delta: float,
                       strict: bool = True, n_boot: int = 1000, seed: int = 0,
                       split: str | None = None) -> dict[str, float]:
@@ -190,7 +218,8 @@ def paired_difference(rows: pd.DataFrame, reference: pd.DataFrame, delta: float,
     Returns:
         ``n_pairs``, ``diff`` (mean per-episode difference, sample-weighted, x100), ``lo`` /
         ``hi`` (paired clustered-bootstrap 95% interval), ``se`` (its bootstrap standard error),
-        ``mde`` (:data:`MDE_Z` * ``se``: the smallest true difference detected with 80% power),
+        ``mde`` (:data:`MDE_Z` * ``se``: the smallest true difference detected with 80% power;
+        at least :func:`mcnemar_min_discordant` / ``n_pairs``),
         ``better`` / ``worse`` (episodes only this method / only the reference succeeded on) and
         ``mcnemar_p``. NaN when no episode is shared.
     """
@@ -216,10 +245,13 @@ def paired_difference(rows: pd.DataFrame, reference: pd.DataFrame, delta: float,
     sw, _ = cluster_bootstrap(_clusters(m, d), n_boot, seed)
     better, worse = int((x & ~y).sum()), int((~x & y).sum())
     se = float(np.nanstd(sw, ddof=1)) if n_boot > 1 else math.nan
+    # the bootstrap SE is 0 when no pair is discordant; no test on n pairs detects less than
+    # mcnemar_min_discordant() one-sided pairs, so that is the MDE's floor
+    mde = max(MDE_Z * se, mcnemar_min_discordant() / len(m))
     return {"n_pairs": int(len(m)), "diff": 100.0 * float(d.mean()),
             "lo": 100.0 * float(np.nanpercentile(sw, 2.5)),
             "hi": 100.0 * float(np.nanpercentile(sw, 97.5)), "se": 100.0 * se,
-            "mde": 100.0 * MDE_Z * se, "better": better, "worse": worse,
+            "mde": 100.0 * mde, "better": better, "worse": worse,
             "mcnemar_p": mcnemar_p(better, worse)}
 
 

@@ -9,7 +9,11 @@ Reads ONLY data files: ``data/evaluate/<setting>/rows.jsonl`` for each setting p
   the averages (``table1_averages.csv``), the paper's rows beside ours;
 - ``reports/tables/table2.{md,tex,csv}``: component and backbone rows, measured and the paper's;
 - ``reports/tables/sweeps.{md,tex,csv}`` and ``reports/figures/ablation_topn_k.png``;
-- ``reports/metrics/report.json``: the headline averages.
+- ``reports/metrics/report.json``: the headline averages (every setting, ablation, failure rate);
+- ``reports/metrics/summary.json``: the few numbers ``dvc metrics show`` / ``diff`` print
+  (:func:`summary_metrics`);
+- ``reports/plots/*.csv``: the data of the plots ``dvc.yaml`` declares (the top-n and K sweeps,
+  per-category ASR of the main settings; :func:`plot_tables`).
 
 The runner renders the executed report notebook to ``reports/report.html``.
 """
@@ -29,6 +33,10 @@ from robmrag.report import figures, tables
 
 TABLES = Path("reports/tables")
 FIGURES = Path("reports/figures")
+PLOTS = Path("reports/plots")
+SUMMARY_PATH = Path("reports/metrics/summary.json")
+#: The settings of the headline metrics (:func:`summary_metrics`), RobMRAG's rows of Table 1.
+SUMMARY_SETTINGS = ("zero_shot", "all", "local")
 #: The figure this stage writes (left out of the qualitative figures).
 SWEEP_FIGURE = FIGURES / "ablation_topn_k.png"
 #: Qualitative figures of other stages, in report order (others follow by name).
@@ -87,6 +95,56 @@ def _backend_lines(df: pd.DataFrame) -> str:
         return "Backends: (no rows)\n"
     return "Backends (from the rows' `backends` field):\n\n" + "\n".join(
         f"- **{r.slot}**: {r.backend} — used by {r['used by']}" for _, r in df.iterrows()) + "\n"
+
+
+def summary_metrics(averages: pd.DataFrame) -> dict:
+    """The headline metrics file: per split, RobMRAG's ASR (%) in each Table 1 setting, the
+    paper's AVG (category-averaged, the mean over training seeds for trained settings), and the
+    number of test episodes per split. A handful of keys, so that ``dvc metrics show`` fits a
+    terminal; everything else is in ``report.json`` and the tables."""
+    a = averages[(averages.source == tables.MEASURED)
+                 & averages.average.str.startswith("category-averaged")
+                 & averages.setting.isin(SUMMARY_SETTINGS)
+                 & averages["train seed"].isin(["—", "mean"])]
+    out: dict = {}
+    for split in ("seen", "unseen"):
+        sub = a[a.split == split]
+        vals = {r.setting: round(float(r["ASR %"]), 1) for _, r in sub.iterrows()
+                if not math.isnan(float(r["ASR %"]))}
+        if vals:
+            out[split] = {s: vals[s] for s in SUMMARY_SETTINGS if s in vals}
+            # local's count is per seed ("38/13/24"): the test episodes are zero-shot's
+            n = pd.to_numeric(sub["n episodes"], errors="coerce").max()
+            if not math.isnan(float(n)):
+                out[split]["n"] = int(n)
+    return out
+
+
+def plot_tables(averages: pd.DataFrame, table1: pd.DataFrame, sweeps: pd.DataFrame
+                ) -> dict[str, pd.DataFrame]:
+    """The long-format data of the plots ``dvc.yaml`` declares, by file stem: ``sweep_top_n`` and
+    ``sweep_k`` (value, ASR % and its interval), ``per_category`` (category, split, and one ASR
+    column per main setting: RobMRAG's settings and the measured baselines, seed means)."""
+    out: dict[str, pd.DataFrame] = {}
+    for group in ("top_n", "k"):
+        g = sweeps[sweeps.group == group] if len(sweeps) else sweeps
+        if len(g):
+            out[f"sweep_{group}"] = g[["value", "ASR %", "lo", "hi", "n"]].rename(
+                columns={"ASR %": "asr", group: "value"}).assign(
+                value=lambda d: d.value.astype(int)).sort_values("value")
+    t = table1[(table1.source == tables.MEASURED) & (table1.kind == "ASR %")]
+    if len(t):
+        from robmrag.assets.categories import category_names, get_category
+
+        cats = [c for c in category_names() if c in t.columns]
+        rows = []
+        for c in cats:
+            row = {"category": c, "split": get_category(c).split}
+            for _, r in t.iterrows():
+                row[str(r.setting)] = r[c]
+            rows.append(row)
+        out["per_category"] = pd.DataFrame(rows)
+    return out
 
 
 def _write(path: Path, text: str, written: list[Path]) -> None:
@@ -248,6 +306,9 @@ def run_report(P: Any) -> ReportResult:
     }
     mpath = Path("reports/metrics/report.json")
     _write(mpath, json.dumps(headline, indent=2, sort_keys=True) + "\n", written)
+    _write(SUMMARY_PATH, json.dumps(summary_metrics(avg), indent=2) + "\n", written)
+    for stem, frame in plot_tables(avg, t1, sw).items():
+        _write(PLOTS / f"{stem}.csv", frame.to_csv(index=False), written)
     return ReportResult(header=header, table1=t1, table1_seen=seen_t, table1_unseen=unseen_t,
                         averages=tables.display_frame(avg), table2=t2_show,
                         sweeps=tables.display_frame(sw), failures=tables.display_frame(fails),

@@ -106,6 +106,15 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
         rows = (repo / f"data/evaluate/all/seed{s}/rows.jsonl").read_text().splitlines()[1:]
         assert len(rows) == testset["episodes"]
         assert all(json.loads(r).get("failure") != "crash" for r in rows), rows[:2]
+    # All shares zero-shot's retrieval and refinement settings: each episode's reference is
+    # computed once over both settings and every seed, then read from the reference cache
+    # (robmrag/evaluate/reference_cache.py)
+    cache_use = [json.loads(r).get("reference_cache") for p in
+                 ["data/evaluate/zero_shot/rows.jsonl",
+                  *(f"data/evaluate/all/seed{s}/rows.jsonl" for s in seeds)]
+                 for r in (repo / p).read_text().splitlines()[1:]]
+    assert cache_use.count("miss") == testset["episodes"], cache_use
+    assert cache_use.count("hit") == testset["episodes"] * len(seeds), cache_use
     # the full method of Table 2 is All's (the components share the fine-tuned MLLM): its rows
     # are reused per seed, not re-simulated
     full = json.loads((repo / "reports/metrics/ablate_components-full.json").read_text())
@@ -185,6 +194,9 @@ def _kill_and_resume_evaluation(repo: Path, env: dict, n_episodes: int) -> None:
     for eid, r in by_id.items():
         assert {k: r.get(k) for k in _OUTCOME_FIELDS} == {
             k: reference[eid].get(k) for k in _OUTCOME_FIELDS}, eid
+    # the re-runs read every reference from the cache and their outcomes equal the first run's
+    # (which computed them, or read what All computed): a cached reference gives a computed row's
+    assert {r.get("reference_cache") for r in after} == {"hit"}
 
 
 def _kill_one_worker_of_evaluation(repo: Path, env: dict, n_episodes: int) -> None:
