@@ -23,10 +23,10 @@ stages:
       - episodes
       - rollout
     outs:
-      - data/assets
-      - reports/figures/assets_gallery.png:
+      - ${base.data_dir}/assets
+      - ${base.reports_dir}/figures/assets_gallery.png:
           cache: false
-      - reports/metrics/assets.json:
+      - ${base.reports_dir}/metrics/assets.json:
           cache: false
 
   testset:
@@ -36,7 +36,7 @@ stages:
       - robmrag/errors.py
       - robmrag/progress.py
       - robmrag/stages/__init__.py
-      - data/assets
+      - ${base.data_dir}/assets
       - robmrag/stages/testset.py
       - robmrag/sim
       - robmrag/assets
@@ -53,11 +53,11 @@ stages:
       - rollout
       - testset
     outs:
-      - data/testset:
+      - ${base.data_dir}/testset:
           persist: true
-      - reports/figures/testset_samples.png:
+      - ${base.reports_dir}/figures/testset_samples.png:
           cache: false
-      - reports/metrics/testset.json:
+      - ${base.reports_dir}/metrics/testset.json:
           cache: false
 
   kb:
@@ -66,8 +66,8 @@ stages:
       - notebooks/30_kb.py
       - robmrag/errors.py
       - robmrag/stages/__init__.py
-      - data/assets
-      - data/testset
+      - ${base.data_dir}/assets
+      - ${base.data_dir}/testset
       - robmrag/kb
       - robmrag/stages/kb.py
       - robmrag/stages/testset.py
@@ -91,15 +91,15 @@ stages:
       - kb
       - retrieval
     outs:
-      - data/kb:
+      - ${base.data_dir}/kb:
           persist: true
-      - reports/figures/kb_browser.png:
+      - ${base.reports_dir}/figures/kb_browser.png:
           cache: false
-      - reports/figures/split.png:
+      - ${base.reports_dir}/figures/split.png:
           cache: false
-      - reports/metrics/kb.json:
+      - ${base.reports_dir}/metrics/kb.json:
           cache: false
-      - reports/metrics/split.json:
+      - ${base.reports_dir}/metrics/split.json:
           cache: false
 
   pretrain:
@@ -115,9 +115,9 @@ stages:
       - robmrag/retrieval
       - robmrag/sim
       - robmrag/stages/__init__.py
-      - data/kb
-      - data/assets/index.csv
-      - data/testset/episodes.jsonl
+      - ${base.data_dir}/kb
+      - ${base.data_dir}/assets/index.csv
+      - ${base.data_dir}/testset/episodes.jsonl
       - robmrag/generate
       - robmrag/stages/pretrain.py
       - robmrag/kb
@@ -129,10 +129,10 @@ stages:
       - generator
       - pretrain
     outs:
-      - data/pretrain
-      - reports/figures/pretrain_loss.png:
+      - ${base.data_dir}/pretrain
+      - ${base.reports_dir}/figures/pretrain_loss.png:
           cache: false
-      - reports/metrics/pretrain.json:
+      - ${base.reports_dir}/metrics/pretrain.json:
           cache: false
 
   finetune:
@@ -145,10 +145,10 @@ stages:
       - robmrag/report/rows.py
       - robmrag/sim
       - robmrag/stages/__init__.py
-      - data/kb
-      - data/pretrain
-      - data/assets/index.csv
-      - data/testset/episodes.jsonl
+      - ${base.data_dir}/kb
+      - ${base.data_dir}/pretrain
+      - ${base.data_dir}/assets/index.csv
+      - ${base.data_dir}/testset/episodes.jsonl
       - robmrag/generate
       - robmrag/stages/finetune.py
       - robmrag/stages/pretrain.py
@@ -165,10 +165,10 @@ stages:
       - generator
       - finetune
     outs:
-      - data/finetune
-      - reports/figures/finetune_losses.png:
+      - ${base.data_dir}/finetune
+      - ${base.reports_dir}/figures/finetune_losses.png:
           cache: false
-      - reports/metrics/finetune.json:
+      - ${base.reports_dir}/metrics/finetune.json:
           cache: false
 
   # One stage per Table 1 setting, each with its own extra dependency: zero_shot the KB (with
@@ -191,8 +191,8 @@ stages:
         - robmrag/report/__init__.py
         - robmrag/report/rows.py
         - robmrag/stages/__init__.py
-        - data/testset
-        - data/kb
+        - ${base.data_dir}/testset
+        - ${base.data_dir}/kb
         - ${item.dep}
         - robmrag/evaluate
         - robmrag/stages/evaluate.py
@@ -217,11 +217,11 @@ stages:
         - generator
         - evaluate
       outs:
-        - data/evaluate/${key}:
+        - ${base.data_dir}/evaluate/${key}:
             persist: true
-        - reports/tables/evaluate_${key}.md:
+        - ${base.reports_dir}/tables/evaluate_${key}.md:
             cache: false
-        - reports/metrics/evaluate_${key}.json:
+        - ${base.reports_dir}/metrics/evaluate_${key}.json:
             cache: false
 
   # The learned baselines (baselines.learn): data from train instances of seen categories, one
@@ -232,7 +232,7 @@ stages:
       cmd: python -m robmrag.nb learn --item name=${item}
       deps:
         - notebooks/38_learn.py
-        - data/assets
+        - ${base.data_dir}/assets
         - robmrag/stages/__init__.py
         - robmrag/stages/learn.py
         - robmrag/encoders
@@ -260,10 +260,10 @@ stages:
         - rollout
         - baselines
       outs:
-        - data/learned/${item}
-        - reports/figures/learn_${item}.png:
+        - ${base.data_dir}/learned/${item}
+        - ${base.reports_dir}/figures/learn_${item}.png:
             cache: false
-        - reports/metrics/learn_${item}.json:
+        - ${base.reports_dir}/metrics/learn_${item}.json:
             cache: false
 
   # Table 1's measured baselines: one stage per baselines.methods entry (a method of the
@@ -274,14 +274,14 @@ stages:
       cmd: python -m robmrag.nb baseline --item name=${item}
       deps:
         - notebooks/45_baseline.py
-        - data/learned
+        - ${base.data_dir}/learned
         - robmrag/errors.py
         - robmrag/progress.py
         - robmrag/report/__init__.py
         - robmrag/report/rows.py
         - robmrag/stages/__init__.py
-        - data/testset
-        - data/kb
+        - ${base.data_dir}/testset
+        - ${base.data_dir}/kb
         - robmrag/methods
         - robmrag/evaluate
         - robmrag/stages/baseline.py
@@ -311,9 +311,9 @@ stages:
         - generator
         - baselines
       outs:
-        - data/baselines/${item}:
+        - ${base.data_dir}/baselines/${item}:
             persist: true
-        - reports/metrics/baseline_${item}.json:
+        - ${base.reports_dir}/metrics/baseline_${item}.json:
             cache: false
 
   # Table 2's rows and the top-n / K sweeps: one stage per ablate.items entry (<group>-<value>,
@@ -336,13 +336,13 @@ stages:
         - robmrag/report/rows.py
         - robmrag/stages/__init__.py
         - robmrag/stages/evaluate.py
-        - data/testset
-        - data/kb
-        - data/pretrain
-        - data/finetune
-        - data/evaluate/zero_shot
-        - data/evaluate/all
-        - data/baselines
+        - ${base.data_dir}/testset
+        - ${base.data_dir}/kb
+        - ${base.data_dir}/pretrain
+        - ${base.data_dir}/finetune
+        - ${base.data_dir}/evaluate/zero_shot
+        - ${base.data_dir}/evaluate/all
+        - ${base.data_dir}/baselines
         - robmrag/evaluate
         - robmrag/stages/ablate.py
         - robmrag/retrieval
@@ -369,15 +369,15 @@ stages:
         - baselines
         - ablate
       outs:
-        - data/ablate/${item}:
+        - ${base.data_dir}/ablate/${item}:
             persist: true
-        - reports/metrics/ablate_${item}.json:
+        - ${base.reports_dir}/metrics/ablate_${item}.json:
             cache: false
 
   # The paper's tables and figures from the rows of every evaluate and ablate stage (data files
   # only), rendered to reports/report.html.
   report:
-    cmd: python -m robmrag.nb report --html reports/report.html
+    cmd: python -m robmrag.nb report --html ${base.reports_dir}/report.html
     deps:
       - notebooks/90_report.py
       - robmrag/assets
@@ -385,12 +385,12 @@ stages:
       - robmrag/generate
       - robmrag/sim
       - robmrag/stages/__init__.py
-      - data/evaluate/zero_shot
-      - data/evaluate/all
-      - data/evaluate/local
-      - data/ablate
-      - data/baselines
-      - data/testset/episodes.jsonl
+      - ${base.data_dir}/evaluate/zero_shot
+      - ${base.data_dir}/evaluate/all
+      - ${base.data_dir}/evaluate/local
+      - ${base.data_dir}/ablate
+      - ${base.data_dir}/baselines
+      - ${base.data_dir}/testset/episodes.jsonl
       - robmrag/report
       - robmrag/stages/report.py
       - robmrag/evaluate
@@ -400,49 +400,49 @@ stages:
       - robmrag/nb.py
       - robmrag/plotting.py
       - robmrag/config.py
-      - reports/figures/assets_gallery.png
-      - reports/figures/testset_samples.png
-      - reports/figures/kb_browser.png
-      - reports/figures/pretrain_loss.png
-      - reports/figures/finetune_losses.png
+      - ${base.reports_dir}/figures/assets_gallery.png
+      - ${base.reports_dir}/figures/testset_samples.png
+      - ${base.reports_dir}/figures/kb_browser.png
+      - ${base.reports_dir}/figures/pretrain_loss.png
+      - ${base.reports_dir}/figures/finetune_losses.png
     params:
       - base
       - ablate
       - baselines
       - report
     outs:
-      - reports/tables/table1.md:
+      - ${base.reports_dir}/tables/table1.md:
           cache: false
-      - reports/tables/table1.tex:
+      - ${base.reports_dir}/tables/table1.tex:
           cache: false
-      - reports/tables/table1.csv:
+      - ${base.reports_dir}/tables/table1.csv:
           cache: false
-      - reports/tables/table1_averages.csv:
+      - ${base.reports_dir}/tables/table1_averages.csv:
           cache: false
-      - reports/tables/table2.md:
+      - ${base.reports_dir}/tables/table2.md:
           cache: false
-      - reports/tables/table2.tex:
+      - ${base.reports_dir}/tables/table2.tex:
           cache: false
-      - reports/tables/table2.csv:
+      - ${base.reports_dir}/tables/table2.csv:
           cache: false
-      - reports/tables/sweeps.md:
+      - ${base.reports_dir}/tables/sweeps.md:
           cache: false
-      - reports/tables/sweeps.tex:
+      - ${base.reports_dir}/tables/sweeps.tex:
           cache: false
-      - reports/tables/sweeps.csv:
+      - ${base.reports_dir}/tables/sweeps.csv:
           cache: false
-      - reports/figures/ablation_topn_k.png:
+      - ${base.reports_dir}/figures/ablation_topn_k.png:
           cache: false
-      - reports/report.html:
+      - ${base.reports_dir}/report.html:
           cache: false
-      - reports/metrics/report.json:
+      - ${base.reports_dir}/metrics/report.json:
           cache: false
-      - reports/plots:
+      - ${base.reports_dir}/plots:
           cache: false
     # the headline numbers that `dvc metrics show` / `dvc metrics diff` print (every stage's
     # detailed metrics file above is a plain output: reports/metrics/<stage>.json)
     metrics:
-      - reports/metrics/summary.json:
+      - ${base.reports_dir}/metrics/summary.json:
           cache: false
 
 # `dvc plots show` / `dvc plots diff`: the sweeps, the per-category results and the loss curves

@@ -68,8 +68,8 @@ display(Image(filename=str(result.figure_path)))
 # %%
 import pandas as pd  # noqa: E402
 
-split = pd.read_json("reports/metrics/split.json", typ="series")
+split = pd.read_json(P.base.reports / "metrics/split.json", typ="series")
 pd.DataFrame(split["per_category"]).set_index("category")
 
 # %%
-display(Image(filename="reports/figures/split.png"))
+display(Image(filename=str(P.base.reports / "figures/split.png")))

@@ -1,9 +1,12 @@
 # RobMRAG benchmark parameters. The 'tiny' profile: the smoke test's whole-pipeline run;
 # profiles/ holds the others. Field docs: robmrag/config.py and robmrag/sim/config.py.
 
-# Shared by every stage. Every trained setting runs once per training seed (base.train_seeds).
+# Shared by every stage. Every trained setting runs once per training seed (base.train_seeds);
+# reference_cache: RobMRAG's retrieved, refined references are computed once per observation;
+# reports_dir: where metrics, tables, figures go (another data_dir needs its own, e.g. <data_dir>/reports).
 base: {profile: tiny, seed: 0, workers: 1, data_dir: data, backend: process, ray_address: null,
-  train_seeds: [0, 1], train_threads: 2, task_timeout_s: 120.0, task_retries: 2}
+  train_seeds: [0, 1], train_threads: 2, task_timeout_s: 120.0, task_retries: 2,
+  reference_cache: true, reports_dir: reports}
 
 # Articulated objects: procedural (all 30 categories) or a PartNet-Mobility folder. split: disjoint holds
 # whole structural families of a seen category out of training (robmrag/assets/library.py).
@@ -232,7 +235,8 @@ finetune:
 
 # Table 1's settings (zero_shot, all, local). zero_shot_generator: transfer (training-free) or mllm
 # (the pretrained-only MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
-evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 200, workers: null}
+evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 200, workers: null,
+  gallery_per_category: 2}
 
 # Table 1's measured baselines (registry names of robmrag/methods; `robmrag methods` lists them), each one
 # baseline@<method> stage on the same test episodes as RobMRAG (or a seeded subset). Field docs:

@@ -22,6 +22,9 @@ import yaml
 
 from robmrag.errors import ConfigError
 
+#: The project's committed reports folder (``base.reports_dir`` of the ``data`` folder).
+PROJECT_REPORTS = "reports"
+
 
 @dataclass(frozen=True)
 class BaseConfig:
@@ -53,6 +56,10 @@ class BaseConfig:
             ``<data_dir>/cache/references`` and reuse it across training seeds, settings and
             ablation items that share the retrieval and refinement settings (content-addressed:
             the rows are the same either way; :mod:`robmrag.evaluate.reference_cache`).
+        reports_dir: Where stages write their metrics, tables, figures and executed notebooks
+            (:attr:`reports`). ``null``: ``reports`` with ``data_dir: data`` (the project's
+            committed reports), else ``<data_dir>/reports``, so a run with another data folder
+            never overwrites them; naming ``reports`` with another ``data_dir`` is an error.
     """
 
     profile: str = "small"
@@ -66,8 +73,23 @@ class BaseConfig:
     task_timeout_s: float = 120.0
     task_retries: int = 2
     reference_cache: bool = True
+    reports_dir: str | None = None
+
+    @property
+    def reports(self) -> Path:
+        """The reports folder of this run (:attr:`reports_dir` resolved)."""
+        if self.reports_dir is not None:
+            return Path(self.reports_dir)
+        data = Path(self.data_dir)
+        return Path(PROJECT_REPORTS) if data == Path("data") else data / "reports"
 
     def __post_init__(self) -> None:
+        if (self.reports_dir is not None and Path(self.reports_dir) == Path(PROJECT_REPORTS)
+                and Path(self.data_dir) != Path("data")):
+            raise ConfigError("base.reports_dir", f"a folder of this run's own when base.data_dir "
+                              f"is not 'data' (null gives {Path(self.data_dir) / 'reports'}), so "
+                              "that it does not overwrite the project's committed reports",
+                              got=self.reports_dir)
         if self.workers < 1:
             raise ConfigError("base.workers", "an integer >= 1", got=self.workers)
         seeds = self.train_seeds

@@ -71,7 +71,7 @@ def run_stage(
     stage: str,
     params_file: Path = Path("params.yaml"),
     item: dict[str, str] | None = None,
-    out_dir: Path = Path("reports/executed"),
+    out_dir: Path | None = None,
     log_output: bool = True,
     html: Path | None = None,
 ) -> Path:
@@ -86,7 +86,8 @@ def run_stage(
         raise SystemExit(
             f"robmrag.nb: unknown stage {stage!r}; expected one of {sorted(STAGE_SECTIONS)}"
         )
-    raw, _ = load_params(params_file)  # validates everything, raises ConfigError on bad input
+    raw, P = load_params(params_file)  # validates everything, raises ConfigError on bad input
+    out_dir = P.base.reports / "executed" if out_dir is None else out_dir
     source = find_notebook(stage)
     nb = jupytext.read(source)
     nb.metadata["kernelspec"] = {"name": KERNEL_NAME, "display_name": KERNEL_NAME,
@@ -161,7 +162,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("stage")
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--item", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--out-dir", type=Path, default=Path("reports/executed"))
+    ap.add_argument("--out-dir", type=Path, default=None,
+                    help="where the executed notebook goes (default <base.reports>/executed)")
     ap.add_argument("--quiet", action="store_true", help="do not stream cell output")
     ap.add_argument("--html", type=Path, default=None, metavar="PATH",
                     help="also render the executed notebook to this HTML file")

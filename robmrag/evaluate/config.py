@@ -25,12 +25,16 @@ class EvaluateConfig:
             embedded model that the ``pretrain`` stage writes (``data/pretrain/seed<s>/model``).
         n_boot: Bootstrap resamples of the pooled intervals.
         workers: Worker processes (``null``: ``base.workers``).
+        gallery_per_category: Episodes per category whose pictures (observation, reference,
+            refined view, the frame after the pull) the zero-shot and All evaluations keep for
+            the report's gallery (:mod:`robmrag.evaluate.cases`); 0: none.
     """
 
     zero_shot_generator: str = "transfer"
     checkpoint: str | None = None
     n_boot: int = 1000
     workers: int | None = None
+    gallery_per_category: int = 2
 
     def __post_init__(self) -> None:
         if self.zero_shot_generator not in GENERATORS:
@@ -40,6 +44,9 @@ class EvaluateConfig:
             raise ConfigError("evaluate.n_boot", "an integer >= 10", got=self.n_boot)
         if self.workers is not None and self.workers < 1:
             raise ConfigError("evaluate.workers", "null or an integer >= 1", got=self.workers)
+        if self.gallery_per_category < 0:
+            raise ConfigError("evaluate.gallery_per_category", "an integer >= 0",
+                              got=self.gallery_per_category)
 
 
 @dataclass(frozen=True)

@@ -308,8 +308,23 @@ class RobMRAGMethod:
         info["refine_total_ms"] = (time.perf_counter() - t1) * 1000.0
         return out
 
+    def _views(self, ref: Any, c: CachedReference) -> dict[str, Any]:
+        """The retrieved reference with its pose and the refined view with the transferred one
+        (``None`` when refinement kept the original), for the evaluation gallery."""
+        if ref.has_3d:
+            up0, fwd0 = tuple(map(float, ref.up_cam)), tuple(map(float, ref.forward_cam))
+        else:
+            up0, fwd0 = (tuple(map(float, v)) for v in lift_arrow(ref.arrow))
+        return {"reference_rgb": self.kb.image(ref, "obs"),
+                "reference_pose": ((float(ref.contact_px[0]), float(ref.contact_px[1])), up0,
+                                   fwd0),
+                "reference_intrinsics": np.asarray(ref.intrinsics, dtype=np.float64),
+                "refined_rgb": c.image,
+                "refined_pose": (c.contact_px, c.up, c.fwd) if c.image is not None else None}
+
     def predict(self, obs: Observation, episode: EpisodeSpec) -> tuple[PoseAction | None, dict]:
-        """The method's pose for one observation, and what it did (for the evaluation row)."""
+        """The method's pose for one observation, and what it did (for the evaluation row).
+        :attr:`last_views` keeps the reference and refined views of this prediction."""
         from robmrag.refine.align import draw_pose
 
         if not hasattr(self, "_backends"):
@@ -321,11 +336,13 @@ class RobMRAGMethod:
         ref = None if c.reference_id is None else self.kb.get(c.reference_id)
         ref_img = ref_px = up = fwd = None
         suc = None
+        self.last_views: dict[str, Any] = {}
         if ref is not None:
             ref_img = c.image if c.image is not None else self.kb.image(ref, "obs")
             if "suc" in ref.images:
                 suc = self.kb.image(ref, "suc")
             ref_px, up, fwd = c.contact_px, np.asarray(c.up), np.asarray(c.fwd)
+            self.last_views = self._views(ref, c)
         t2 = time.perf_counter()
         action: PoseAction | None = None
         if self.generator_kind == "transfer":

@@ -86,7 +86,8 @@ def _run_episode(task: dict) -> dict:
 
     try:
         asset = load_asset(ep.asset_dir)
-        res = rollout(world, asset, ep, policy, dataclasses.replace(P.rollout, render_final=False))
+        res = rollout(world, asset, ep, policy,
+                      dataclasses.replace(P.rollout, render_final=bool(task.get("case"))))
     except Exception as e:  # noqa: BLE001 -- an episode that crashes is a failure row
         row.update(info, failure="crash", error=f"{type(e).__name__}: {e}", local_ok=False,
                    wall_s=time.perf_counter() - t0)
@@ -104,6 +105,11 @@ def _run_episode(task: dict) -> dict:
         row[f"success@{d:g}"] = bool(o.success.get(f"{d:g}", False))
     row.update(o.row_fields(), contact_link=o.contact_link, contact_disp=o.contact_disp,
                wall_s=time.perf_counter() - t0)
+    if task.get("case") and res.observation is not None:
+        from robmrag.evaluate.cases import save_case
+
+        row["case"] = str(save_case(Path(task["case"]), row, res.observation, res.final_rgb,
+                                    getattr(method, "last_views", None)))
     return row
 
 
@@ -147,9 +153,12 @@ def _read_rows(path: Path, fp: str) -> dict[str, dict]:
 
 
 def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path,
-             setting: str, workers: int | None = None, extra_fingerprint: str = ""
-             ) -> pd.DataFrame:
+             setting: str, workers: int | None = None, extra_fingerprint: str = "",
+             cases: set[str] | None = None) -> pd.DataFrame:
     """Evaluate ``spec`` on ``episodes`` (dicts as in ``data/testset/episodes.jsonl``).
+
+    ``cases``: episode ids whose pictures are kept for the report's gallery
+    (``<out_dir>/cases/<episode_id>.npz``, :mod:`robmrag.evaluate.cases`).
 
     Returns:
         One row per episode, in the order of ``episodes``.
@@ -168,7 +177,11 @@ def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path
                                   for r in done.values()))
     else:
         path.write_text(json.dumps({"fingerprint": fp}) + "\n")
-    todo = [{"episode": e, "setting": setting} for e in episodes if e["episode_id"] not in done]
+    cases = cases or set()
+    todo = [{"episode": e, "setting": setting,
+             "case": str(out / "cases" / f"{e['episode_id']}.npz")
+             if e["episode_id"] in cases else None}
+            for e in episodes if e["episode_id"] not in done]
     key = f"success@{min(P.rollout.deltas):g}"
     if todo:
         n_workers = min(workers or P.base.workers, len(todo))

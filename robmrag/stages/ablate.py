@@ -337,7 +337,7 @@ def run_ablate(P: Any, item: str) -> AblateResult:
         from robmrag.stages.evaluate import seeded_summary
 
         metrics.update(seeded_summary(parts, list(plan.seeds), P.rollout.deltas, P.ablate.n_boot))
-    mpath = Path("reports/metrics") / f"ablate_{item}.json"
+    mpath = P.base.reports / "metrics" / f"ablate_{item}.json"
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     first = parts[0] if plan.spec is not None else rows

@@ -11,8 +11,8 @@ import pandas as pd
 from robmrag.assets import build_library, category_names, iter_assets
 from robmrag.config import Params
 
-GALLERY_PATH = Path("reports/figures/assets_gallery.png")
-METRICS_PATH = Path("reports/metrics/assets.json")
+GALLERY_PATH = Path("figures/assets_gallery.png")
+METRICS_PATH = Path("metrics/assets.json")
 
 
 @dataclass
@@ -77,8 +77,9 @@ def run_assets(P: Params) -> AssetsResult:
     missing = [c for c in wanted if c not in counts.index or counts.loc[c, "test"] == 0]
     if missing:
         raise RuntimeError(f"assets: no test instances for categories {missing}")
-    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
-    METRICS_PATH.write_text(json.dumps({
+    out_file = P.base.reports / METRICS_PATH
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps({
         "source": P.assets.source,
         "n_instances": int(len(index)),
         "n_train": int((index.split == "train").sum()),
@@ -93,5 +94,5 @@ def run_assets(P: Params) -> AssetsResult:
     for a in iter_assets(index, out):
         first.setdefault(a.category, a)
     gallery = render_assets_gallery([first[c] for c in category_names() if c in first], P,
-                                    GALLERY_PATH)
+                                    P.base.reports / GALLERY_PATH)
     return AssetsResult(index=index, counts=counts, gallery_path=gallery)

@@ -87,7 +87,7 @@ def run_baseline(P: Any, name: str) -> BaselineResult:
         metrics.update(summarize(rows, P.rollout.deltas, n_boot=B.n_boot))
     else:
         metrics.update(seeded_summary(parts, seeds, P.rollout.deltas, B.n_boot))
-    mpath = Path("reports/metrics") / f"baseline_{name}.json"
+    mpath = P.base.reports / "metrics" / f"baseline_{name}.json"
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     pool = pd.DataFrame(pooled(parts[0], min(P.rollout.deltas), n_boot=B.n_boot)).T

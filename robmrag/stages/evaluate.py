@@ -24,6 +24,7 @@ from typing import Any
 
 import pandas as pd
 
+from robmrag.evaluate.cases import case_episodes
 from robmrag.evaluate.config import SETTINGS
 from robmrag.evaluate.method import MethodSpec
 from robmrag.evaluate.metrics import per_category, pooled, summarize
@@ -131,8 +132,12 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
             if s is not None:
                 print(f"evaluate@{setting}: training seed {s} ({spec.checkpoint}, adapter "
                       f"{spec.adapter})", flush=True)
-            rows = evaluate(P, spec, load_episodes(data), out, setting,
-                            workers=P.evaluate.workers, extra_fingerprint=extra)
+            episodes = load_episodes(data)
+            # the gallery's pictures: zero-shot and the first training seed of All
+            keep = (case_episodes(episodes, P.evaluate.gallery_per_category)
+                    if s in (None, seeds[0]) else set())
+            rows = evaluate(P, spec, episodes, out, setting, workers=P.evaluate.workers,
+                            extra_fingerprint=extra, cases=keep)
         parts.append(rows if s is None else rows.assign(train_seed=s))
     rows = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
     deltas = P.rollout.deltas
@@ -146,7 +151,7 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
                    refinement=refinement_summary(rows), timings=timing_summary(rows))
     if setting == "zero_shot" and len(rows):
         refinement_figure(P, spec, rows)
-    mpath = Path("reports/metrics") / f"evaluate_{setting}.json"
+    mpath = P.base.reports / "metrics" / f"evaluate_{setting}.json"
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     d0 = min(deltas)
@@ -156,8 +161,8 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
         pd.DataFrame())
     seed_note = "" if seeds == [None] else (
         f"; training seed {seeds[0]} of {list(P.base.train_seeds)} (all seeds: "
-        f"reports/metrics/evaluate_{setting}.json, Table 1)")
-    tpath = Path("reports/tables") / f"evaluate_{setting}.md"
+        f"{P.base.reports / 'metrics'}/evaluate_{setting}.json, Table 1)")
+    tpath = P.base.reports / "tables" / f"evaluate_{setting}.md"
     tpath.parent.mkdir(parents=True, exist_ok=True)
     tpath.write_text(
         f"# evaluate@{setting}: {spec.name} ({P.base.profile} profile, {len(first)} episodes, "
@@ -239,8 +244,10 @@ def timing_summary(rows: pd.DataFrame) -> dict:
 
 
 def refinement_figure(P: Any, spec: MethodSpec, rows: pd.DataFrame,
-                      out: Path = Path("reports/figures/refinement_example.png")) -> Path | None:
-    """The qualitative refinement figure for the first episode whose reference has depth."""
+                      out: Path | None = None) -> Path | None:
+    """The qualitative refinement figure for the first episode whose reference has depth
+    (default ``<reports>/figures/refinement_example.png``)."""
+    out = P.base.reports / "figures" / "refinement_example.png" if out is None else out
     from robmrag.assets import load_asset
     from robmrag.evaluate.method import RobMRAGMethod
     from robmrag.sim.types import EpisodeSpec

@@ -36,8 +36,8 @@ from robmrag.plotting import save_figure
 from robmrag.progress import Progress
 from robmrag.stages.pretrain import peak_rss_mib, training_records
 
-METRICS_PATH = Path("reports/metrics/finetune.json")
-FIGURE_PATH = Path("reports/figures/finetune_losses.png")
+METRICS_PATH = Path("metrics/finetune.json")
+FIGURE_PATH = Path("figures/finetune_losses.png")
 #: Training samples the train-set probe answers greedily.
 PROBE_SAMPLES = 16
 
@@ -231,11 +231,13 @@ def run_finetune(P: Any) -> FinetuneResult:
                     "total": round(time.perf_counter() - t_start, 2)},
         "torch_threads": torch.get_num_threads(),
     }
-    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
-    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
+    out_file = P.base.reports / METRICS_PATH
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     pre_csv = pretrain_dir(P, s0) / "log.csv"
     pre_log = pd.read_csv(pre_csv) if pre_csv.is_file() else None
-    fig = losses_figure(logs[s0], pre_log, cfg.batch_size, FIGURE_PATH, noref_logs.get(s0))
+    fig = losses_figure(logs[s0], pre_log, cfg.batch_size, P.base.reports / FIGURE_PATH,
+                        noref_logs.get(s0))
     print(f"finetune: done in {metrics['seconds']['total']:.0f}s; final L_pose over seeds "
           f"{metrics['seed_summary']['loss_pose_final_mean_last10pct']}", flush=True)
     return FinetuneResult(logs[s0], metrics, finetune_dir(P, s0) / "adapter", fig)

@@ -35,10 +35,10 @@ from robmrag.kb.sim_source import KBTrial
 from robmrag.parallel import TaskFailure, pool_options, run_tasks
 from robmrag.runlog import json_default
 
-FIGURE_PATH = Path("reports/figures/kb_browser.png")
-METRICS_PATH = Path("reports/metrics/kb.json")
-SPLIT_PATH = Path("reports/metrics/split.json")
-SPLIT_FIGURE_PATH = Path("reports/figures/split.png")
+FIGURE_PATH = Path("figures/kb_browser.png")
+METRICS_PATH = Path("metrics/kb.json")
+SPLIT_PATH = Path("metrics/split.json")
+SPLIT_FIGURE_PATH = Path("figures/split.png")
 LOG_FILE = "trials.jsonl"
 _SOURCE_TAG = {"sim": 30, "robotic-standin": 31, "internet-standin": 32}
 
@@ -335,8 +335,9 @@ def _finish(P: Params, out: Path, index: pd.DataFrame, lib_root: Path, lib_hash:
     leak = check_leakage(kb, index, lib_root, ".", hashes=lib_hash)
     summ = pd.DataFrame(summary)
     metrics = _metrics(P, kb, summ, done, build, feat, feat_s, leak, n_external)
-    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
-    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=json_default)
+    out_file = P.base.reports / METRICS_PATH
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=json_default)
                             + "\n")
     split = write_split_report(P, kb, index, lib_root)
     if not leak.ok:
@@ -349,8 +350,9 @@ def _finish(P: Params, out: Path, index: pd.DataFrame, lib_root: Path, lib_hash:
 
     assert_no_twins(split)
     print(f"kb: twin check passed (no test instance has a KB instance closer than "
-          f"{P.kb.twin_threshold} by shape parameters; split report in {SPLIT_PATH})")
-    fig = render_kb_browser(kb, FIGURE_PATH, P.kb.browser_per_source)
+          f"{P.kb.twin_threshold} by shape parameters; split report in "
+          f"{P.base.reports / SPLIT_PATH})")
+    fig = render_kb_browser(kb, P.base.reports / FIGURE_PATH, P.kb.browser_per_source)
     return KBResult(kb=kb, summary=summ.set_index(["source", "category"]), metrics=metrics,
                     figure_path=fig)
 
@@ -372,11 +374,12 @@ def write_split_report(P: Params, kb: Any, index: pd.DataFrame, lib_root: Path) 
         print(f"kb: split report: retrieval on {sum(map(len, retrieval.values()))} test "
               f"episodes in {time.perf_counter() - t0:.1f} s")
     rep = split_report(index, lib_root, kb.df, P.kb.twin_threshold, retrieval)
-    SPLIT_PATH.parent.mkdir(parents=True, exist_ok=True)
-    SPLIT_PATH.write_text(json.dumps({"profile": P.base.profile, "split": P.assets.split,
+    out_file = P.base.reports / SPLIT_PATH
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps({"profile": P.base.profile, "split": P.assets.split,
                                       **rep.as_dict()}, indent=2, sort_keys=True) + "\n")
     if len(rep.categories):
-        render_split_figure(rep, SPLIT_FIGURE_PATH, P.retrieval.tau_imd)
+        render_split_figure(rep, P.base.reports / SPLIT_FIGURE_PATH, P.retrieval.tau_imd)
     return rep
 
 

@@ -238,10 +238,10 @@ def run_learn(P: Any, name: str) -> LearnResult:
         metrics["positives"] = int(data["label"].sum())
         metrics["failures"] = {str(k): int(v) for k, v in
                                pd.Series(data["failure"]).value_counts().items()}
-    mpath = Path("reports/metrics") / f"learn_{name}.json"
+    mpath = P.base.reports / "metrics" / f"learn_{name}.json"
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    fig = loss_figure(name, logs, Path("reports/figures") / f"learn_{name}.png")
+    fig = loss_figure(name, logs, P.base.reports / "figures" / f"learn_{name}.png")
     return LearnResult(metrics, logs[int(P.base.train_seeds[0])], fig)
 
 

@@ -40,8 +40,8 @@ import pandas as pd
 from robmrag.plotting import save_figure
 from robmrag.progress import Progress
 
-METRICS_PATH = Path("reports/metrics/pretrain.json")
-FIGURE_PATH = Path("reports/figures/pretrain_loss.png")
+METRICS_PATH = Path("metrics/pretrain.json")
+FIGURE_PATH = Path("figures/pretrain_loss.png")
 #: Training examples the train-set probe answers greedily.
 PROBE_EXAMPLES = 64
 
@@ -172,9 +172,10 @@ def loss_figure(logs: dict[int, pd.DataFrame], path: Path, title: str) -> Path:
     return save_figure(fig, path)
 
 
-def _write_metrics(metrics: dict[str, Any]) -> None:
-    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
-    METRICS_PATH.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
+def _write_metrics(P: Any, metrics: dict[str, Any]) -> None:
+    out_file = P.base.reports / METRICS_PATH
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
 
 
 def run_pretrain(P: Any) -> PretrainResult:
@@ -209,8 +210,8 @@ def run_pretrain(P: Any) -> PretrainResult:
             "as is; the embedded model was not built.\n")
         metrics = {"skipped": True, "checkpoint": P.generator.checkpoint,
                    "profile": P.base.profile}
-        _write_metrics(metrics)
-        fig = loss_figure({}, FIGURE_PATH, "pretrain: skipped")
+        _write_metrics(P, metrics)
+        fig = loss_figure({}, P.base.reports / FIGURE_PATH, "pretrain: skipped")
         return PretrainResult(pd.DataFrame(), metrics, Path(P.generator.checkpoint), fig)
 
     data_seed = P.base.seed * 1000 + cfg.seed
@@ -243,8 +244,8 @@ def run_pretrain(P: Any) -> PretrainResult:
                     "total": round(time.perf_counter() - t_start, 2)},
         "torch_threads": torch.get_num_threads(),
     }
-    _write_metrics(metrics)
-    fig = loss_figure(logs, FIGURE_PATH,
+    _write_metrics(P, metrics)
+    fig = loss_figure(logs, P.base.reports / FIGURE_PATH,
                       f"pretrain ({cfg.model_size}, {summary['n_examples']} questions, "
                       f"{cfg.steps} steps x {cfg.batch_size}, seeds {list(P.base.train_seeds)})")
     print(f"pretrain: done in {metrics['seconds']['total']:.0f}s, final loss over seeds "

@@ -31,10 +31,11 @@ import pandas as pd
 from robmrag.evaluate.config import SETTINGS
 from robmrag.report import figures, tables
 
-TABLES = Path("reports/tables")
-FIGURES = Path("reports/figures")
-PLOTS = Path("reports/plots")
-SUMMARY_PATH = Path("reports/metrics/summary.json")
+# folders and files inside the run's reports folder (``base.reports``)
+TABLES = Path("tables")
+FIGURES = Path("figures")
+PLOTS = Path("plots")
+SUMMARY_PATH = Path("metrics/summary.json")
 #: The settings of the headline metrics (:func:`summary_metrics`), RobMRAG's rows of Table 1.
 SUMMARY_SETTINGS = ("zero_shot", "all", "local")
 #: The figure this stage writes (left out of the qualitative figures).
@@ -83,7 +84,7 @@ class ReportResult:
     written: list[Path] = field(default_factory=list)
 
 
-def qualitative_figures(folder: Path = FIGURES) -> list[Path]:
+def qualitative_figures(folder: Path = Path("reports") / FIGURES) -> list[Path]:
     """The PNGs under ``folder`` other than the sweep figure, in :data:`FIGURE_ORDER` first."""
     pngs = [p for p in sorted(folder.glob("*.png")) if p.name != SWEEP_FIGURE.name]
     rank = {n: i for i, n in enumerate(FIGURE_ORDER)}
@@ -157,6 +158,7 @@ def run_report(P: Any) -> ReportResult:
     """Build every table and figure from the data files and write them."""
     R = P.report
     data = Path(P.base.data_dir)
+    root = P.base.reports
     strict = R.denominator == "strict"
     seed = P.base.seed
     paper = tables.load_paper(R.paper_results)
@@ -218,15 +220,15 @@ def run_report(P: Any) -> ReportResult:
            + tables.to_markdown(unseen_t)
            + "\n\n## Averages, both ways, with stratified bootstrap 95% intervals\n\n"
            + tables.to_markdown(avg, index=False) + "\n\n" + _backend_lines(b1))
-    _write(TABLES / "table1.md", md1, written)
-    _write(TABLES / "table1.tex",
+    _write(root / TABLES / "table1.md", md1, written)
+    _write(root / TABLES / "table1.tex",
            tables.to_latex(seen_t, cap1 + " Seen split.", "tab:results-seen", resize=True)
            + tables.to_latex(unseen_t, cap1 + " Unseen split.", "tab:results-unseen",
                              resize=True)
            + tables.to_latex(avg, "Table 1 averages with bootstrap 95% intervals.",
                              "tab:results-avg", index=False), written)
-    _write(TABLES / "table1.csv", t1.to_csv(), written)
-    _write(TABLES / "table1_averages.csv", avg.to_csv(index=False), written)
+    _write(root / TABLES / "table1.csv", t1.to_csv(), written)
+    _write(root / TABLES / "table1_averages.csv", avg.to_csv(index=False), written)
 
     # ---- Table 2
     A = P.ablate
@@ -243,11 +245,11 @@ def run_report(P: Any) -> ReportResult:
     t2_show = tables.format_table2(t2)
     md2 = (f"# Table 2: ablations\n\n{cap2}\n\n" + tables.to_markdown(t2_show, index=False)
            + "\n\n" + _backend_lines(b2))
-    _write(TABLES / "table2.md", md2, written)
-    _write(TABLES / "table2.tex", tables.to_latex(
+    _write(root / TABLES / "table2.md", md2, written)
+    _write(root / TABLES / "table2.tex", tables.to_latex(
         t2_show.drop(columns=["item", "note"]), cap2, "tab:ablation", index=False, resize=True),
         written)
-    _write(TABLES / "table2.csv", t2.to_csv(index=False), written)
+    _write(root / TABLES / "table2.csv", t2.to_csv(index=False), written)
 
     # ---- sweeps
     sw = tables.sweep_table(runs, R.delta, strict, R.n_boot, seed)
@@ -261,15 +263,16 @@ def run_report(P: Any) -> ReportResult:
     defaults = {other: int(r.summary[other]) for r in sweep_runs
                 for group, other in (("top_n", "k"), ("k", "top_n"))
                 if r.summary.get("group") == group and r.summary.get(other) is not None}
-    fig = figures.topn_k_figure(sw, SWEEP_FIGURE, paper.get("sweeps"), title, defaults)
+    fig = figures.topn_k_figure(sw, root / SWEEP_FIGURE, paper.get("sweeps"), title, defaults)
     written.append(fig)
     cap3 = (f"Top-n and K sweeps (seen split): {title}. ASR % = sample-weighted with Wilson 95% "
             "[lo, hi]; cat-avg with bootstrap 95% [ca_lo, ca_hi]; s/episode = mean wall time. "
             "Paper: peak 62.15% at top-n = 5, best K = 6 (All setting; no curve given).")
-    _write(TABLES / "sweeps.md", f"# Top-n / K sweeps\n\n{cap3}\n\n"
+    _write(root / TABLES / "sweeps.md", f"# Top-n / K sweeps\n\n{cap3}\n\n"
            + tables.to_markdown(sw, index=False) + "\n", written)
-    _write(TABLES / "sweeps.tex", tables.to_latex(sw, cap3, "tab:sweeps", index=False), written)
-    _write(TABLES / "sweeps.csv", sw.to_csv(index=False), written)
+    _write(root / TABLES / "sweeps.tex", tables.to_latex(sw, cap3, "tab:sweeps", index=False),
+           written)
+    _write(root / TABLES / "sweeps.csv", sw.to_csv(index=False), written)
 
     # ---- outcomes: failure reasons, every delta, the detectable effect
     fails = tables.failure_table(settings)
@@ -281,10 +284,11 @@ def run_report(P: Any) -> ReportResult:
                 "paired clustered bootstrap): " + ", ".join(
                     f"{k.replace('_', ' ')} {v:.1f} pp" for k, v in mde.items()) + "."
                 if mde else "No paired differences (the full method or its rows are missing).")
-    _write(TABLES / "outcomes.md", "# Outcomes\n\n## Why episodes failed (% of episodes)\n\n"
+    _write(root / TABLES / "outcomes.md",
+           "# Outcomes\n\n## Why episodes failed (% of episodes)\n\n"
            + tables.to_markdown(fails, index=False) + "\n\n## ASR at every delta\n\n"
            + tables.to_markdown(deltas_t, index=False) + f"\n\n{mde_line}\n", written)
-    _write(TABLES / "failures.csv", fails.to_csv(index=False), written)
+    _write(root / TABLES / "failures.csv", fails.to_csv(index=False), written)
 
     # ---- backends, references, metrics
     allsrc = {**src, **{f"ablate@{r.item}": r.rows for r in runs}}
@@ -304,14 +308,15 @@ def run_report(P: Any) -> ReportResult:
                          for _, r in fails.iterrows()},
         "detectable_effect_pp": {k: round(v, 3) for k, v in mde.items()},
     }
-    mpath = Path("reports/metrics/report.json")
+    mpath = root / "metrics" / "report.json"
     _write(mpath, json.dumps(headline, indent=2, sort_keys=True) + "\n", written)
-    _write(SUMMARY_PATH, json.dumps(summary_metrics(avg), indent=2) + "\n", written)
+    _write(root / SUMMARY_PATH, json.dumps(summary_metrics(avg), indent=2) + "\n", written)
     for stem, frame in plot_tables(avg, t1, sw).items():
-        _write(PLOTS / f"{stem}.csv", frame.to_csv(index=False), written)
+        _write(root / PLOTS / f"{stem}.csv", frame.to_csv(index=False), written)
     return ReportResult(header=header, table1=t1, table1_seen=seen_t, table1_unseen=unseen_t,
                         averages=tables.display_frame(avg), table2=t2_show,
                         sweeps=tables.display_frame(sw), failures=tables.display_frame(fails),
                         deltas=tables.display_frame(deltas_t), detectable=mde_line,
                         backends=backends, references=refs,
-                        figure=fig, qualitative=qualitative_figures(), written=written)
+                        figure=fig, qualitative=qualitative_figures(root / FIGURES),
+                        written=written)

@@ -33,8 +33,8 @@ from robmrag.plotting import save_figure
 from robmrag.runlog import json_default
 from robmrag.sim.types import EpisodeSpec, Observation
 
-FIGURE_PATH = Path("reports/figures/testset_samples.png")
-METRICS_PATH = Path("reports/metrics/testset.json")
+FIGURE_PATH = Path("figures/testset_samples.png")
+METRICS_PATH = Path("metrics/testset.json")
 
 
 @dataclass(frozen=True)
@@ -284,8 +284,9 @@ def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> Tes
     short = summ[summ.episodes < want]
     if len(short):
         print(f"testset: WARNING: fewer than {want} episodes for {list(short.index)}")
-    METRICS_PATH.parent.mkdir(parents=True, exist_ok=True)
-    METRICS_PATH.write_text(json.dumps({
+    out_file = P.base.reports / METRICS_PATH
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    out_file.write_text(json.dumps({
         "episodes": int(len(episodes)),
         "episodes_seen": int((episodes.split == "seen").sum()) if len(episodes) else 0,
         "episodes_unseen": int((episodes.split == "unseen").sum()) if len(episodes) else 0,
@@ -296,7 +297,7 @@ def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> Tes
         "rejected_by": _total(summ.rejected_by),
         "per_category": summ.drop(columns=["top_rejection"]).reset_index().to_dict("records"),
     }, indent=2, sort_keys=True) + "\n")
-    fig = render_testset_figure(episodes, out / "images", FIGURE_PATH)
+    fig = render_testset_figure(episodes, out / "images", P.base.reports / FIGURE_PATH)
     return TestsetResult(episodes=episodes, summary=summ, figure_path=fig)
 
 

@@ -16,7 +16,8 @@ def _testset(proj: Path, workers: int, backend: str) -> list[dict]:
     from robmrag.stages.testset import run_testset
 
     raw, _ = load_params(Path(__file__).resolve().parents[2] / "profiles" / "tiny.yaml")
-    raw["base"].update(workers=workers, backend=backend, data_dir=f"data-{backend}-{workers}")
+    raw["base"].update(workers=workers, backend=backend, data_dir=f"data-{backend}-{workers}",
+                       reports_dir=None)  # <data_dir>/reports: never the project's reports
     raw["assets"]["categories"] = ["StorageFurniture", "Microwave"]
     raw["testset"]["episodes_per_category"] = 1
     cwd = os.getcwd()

@@ -145,6 +145,18 @@ def test_unknown_backend_is_an_error() -> None:
         build_section("base", BaseConfig, {"backend": "dask"})
 
 
+def test_reports_follow_the_data_folder_and_never_overwrite_the_projects() -> None:
+    from pathlib import Path
+
+    assert build_section("base", BaseConfig, {}).reports == Path("reports")
+    assert build_section("base", BaseConfig, {"data_dir": "runs/a"}).reports == Path(
+        "runs/a/reports")
+    assert build_section("base", BaseConfig, {"data_dir": "runs/a", "reports_dir": "out"}
+                         ).reports == Path("out")
+    with pytest.raises(ConfigError, match=r"base.reports_dir.*overwrite"):
+        build_section("base", BaseConfig, {"data_dir": "runs/a", "reports_dir": "reports"})
+
+
 _OFFSET = 0
 
 

@@ -238,20 +238,21 @@ def test_pretrain_and_finetune_stages_end_to_end(tmp_path: Path,
     model = tmp_path / "data/pretrain/seed0/model"
     assert (model / "config.json").is_file() and not (model / "pose_head.pt").exists()
     assert (tmp_path / "data/pretrain/seed1/model/config.json").is_file()
-    m = json.loads(Path("reports/metrics/pretrain.json").read_text())
+    m = json.loads((tmp_path / "data/reports/metrics/pretrain.json").read_text())
     assert m["data"]["n_records"] == 6 and m["steps"] == 3 and m["peak_rss_mib"] > 0
     assert sorted(m["seeds"]) == ["0", "1"] and m["seeds"]["1"]["train_seed"] == 1
     assert m["seeds"]["0"]["loss_first"] != m["seeds"]["1"]["loss_first"]  # other inits
-    assert len(pre.log) == 3 and Path("reports/figures/pretrain_loss.png").stat().st_size > 1000
+    reports = tmp_path / "data/reports"  # base.reports of a data folder other than 'data'
+    assert len(pre.log) == 3 and (reports / "figures/pretrain_loss.png").stat().st_size > 1000
 
     fin = run_finetune(P)
     adapter = tmp_path / "data/finetune/seed0/adapter"
     assert (tmp_path / "data/finetune/seed1/adapter/adapter_config.json").is_file()
     assert (adapter / "adapter_config.json").is_file() and (adapter / "pose_head.pt").is_file()
-    m = json.loads(Path("reports/metrics/finetune.json").read_text())
+    m = json.loads((tmp_path / "data/reports/metrics/finetune.json").read_text())
     assert m["data"]["n_examples"] == 6 and m["data"]["n_dropped_targets"] == 0
     assert {"loss_mlm_final_mean_last10pct", "peak_rss_mib", "seconds"} <= set(m)
-    assert len(fin.log) == 3 and Path("reports/figures/finetune_losses.png").stat().st_size > 1000
+    assert len(fin.log) == 3 and (reports / "figures/finetune_losses.png").stat().st_size > 1000
     refs = [json.loads(x) for x in (tmp_path / "data/finetune/references.jsonl").open()]
     assert len(refs) == 6
 

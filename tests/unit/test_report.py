@@ -205,15 +205,15 @@ def test_report_stage_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
         (d / "rows.jsonl").write_text(rows.to_json(orient="records", lines=True))
         (d / "summary.json").write_text(json.dumps({"item": it, "group": g, "value": v,
                                                     "setting": "zero_shot"}))
-    (tmp_path / "reports" / "figures").mkdir(parents=True)
+    (data / "reports" / "figures").mkdir(parents=True)
     monkeypatch.chdir(tmp_path)
     P = params_from_dict({"base": {"data_dir": str(data), "profile": "test"},
                           "ablate": {"items": items},
                           "report": {"n_boot": 20, "paper_results": str(PAPER)}})
     res = run_report(P)
     for name in ("table1.md", "table1.tex", "table2.md", "table2.tex", "sweeps.md"):
-        assert (tmp_path / "reports" / "tables" / name).stat().st_size > 100, name
-    md = (tmp_path / "reports" / "tables" / "table1.md").read_text()
+        assert (data / "reports" / "tables" / name).stat().st_size > 100, name
+    md = (data / "reports" / "tables" / "table1.md").read_text()
     assert "reported in the paper" in md and "test profile" in md and "stand-in for CLIP" in md
     assert "not run" in res.table2.set_index("item").loc["backbones-qwen2vl", "note"]
     assert res.figure.exists() and len(res.sweeps) == 1
