@@ -375,9 +375,9 @@ stages:
             cache: false
 
   # The paper's tables and figures from the rows of every evaluate and ablate stage (data files
-  # only), rendered to reports/report.html.
+  # only), and the reader's page reports/report.html (no code: styled tables, figures, gallery).
   report:
-    cmd: python -m robmrag.nb report --html ${base.reports_dir}/report.html
+    cmd: python -m robmrag.nb report
     deps:
       - notebooks/90_report.py
       - robmrag/assets
@@ -431,9 +431,19 @@ stages:
           cache: false
       - ${base.reports_dir}/tables/sweeps.csv:
           cache: false
+      - ${base.reports_dir}/tables/outcomes.md:
+          cache: false
+      - ${base.reports_dir}/tables/failures.csv:
+          cache: false
       - ${base.reports_dir}/figures/ablation_topn_k.png:
           cache: false
       - ${base.reports_dir}/report.html:
+          cache: false
+      - ${base.reports_dir}/figures/per_category.png:
+          cache: false
+      - ${base.reports_dir}/figures/gallery_zero_shot.png:
+          cache: false
+      - ${base.reports_dir}/figures/gallery_all.png:
           cache: false
       - ${base.reports_dir}/metrics/report.json:
           cache: false

@@ -80,3 +80,40 @@ def topn_k_figure(sweeps: pd.DataFrame, out: str | Path, paper: dict | None = No
     if title:
         fig.suptitle(title, fontsize=10)
     return save_figure(fig, out, dpi=110)
+
+
+def per_category_figure(settings: dict[str, pd.DataFrame], labels: dict[str, str], delta: float,
+                        out: str | Path, title: str, strict: bool = True) -> Path:
+    """Per-category ASR of the main settings, with Wilson 95% intervals, seen and unseen
+    categories in two panels. Trained settings pool their training seeds' episodes (each seed
+    ran the same episodes, so the interval is narrower than one seed's)."""
+    from robmrag.assets.categories import category_names, get_category
+    from robmrag.evaluate.metrics import per_category
+
+    cats = category_names()
+    halves = [[c for c in cats if get_category(c).split == s] for s in ("seen", "unseen")]
+    names = [s for s in settings if len(settings[s])]
+    fig, axes = plt.subplots(1, 2, figsize=(13.5, (0.09 + 0.07 * len(names)) * len(halves[0])
+                                            + 1.4),
+                             gridspec_kw={"width_ratios": [len(halves[0]), len(halves[1])]})
+    width = 0.8 / max(1, len(names))
+    colours = plt.get_cmap("tab10").colors
+    for ax, half, split in zip(axes, halves, ("seen", "unseen"), strict=True):
+        y = np.arange(len(half))
+        for i, s in enumerate(names):
+            pc = per_category(settings[s], delta, strict=strict).reindex(half)
+            asr = 100 * pc.asr.to_numpy(dtype=float)
+            lo, hi = 100 * pc.lo.to_numpy(dtype=float), 100 * pc.hi.to_numpy(dtype=float)
+            ax.barh(y + (i - (len(names) - 1) / 2) * width, asr, width,
+                    xerr=np.vstack([np.clip(asr - lo, 0, None), np.clip(hi - asr, 0, None)]),
+                    color=colours[i % len(colours)], label=labels.get(s, s),
+                    error_kw={"elinewidth": 0.7, "capsize": 1.5, "ecolor": "0.35"})
+        ax.set_yticks(y, half, fontsize=8.5)
+        ax.invert_yaxis()
+        ax.set_xlim(0, 100)
+        ax.set_xlabel(f"ASR (%) at delta {delta:g}, Wilson 95% interval")
+        ax.set_title(f"test {split} categories", fontsize=10)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle(title, fontsize=10.5)
+    return save_figure(fig, out, rect=(0, 0, 1, 0.96))

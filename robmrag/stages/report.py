@@ -15,7 +15,8 @@ Reads ONLY data files: ``data/evaluate/<setting>/rows.jsonl`` for each setting p
 - ``reports/plots/*.csv``: the data of the plots ``dvc.yaml`` declares (the top-n and K sweeps,
   per-category ASR of the main settings; :func:`plot_tables`).
 
-The runner renders the executed report notebook to ``reports/report.html``.
+``reports/report.html`` is the reader's page (:mod:`robmrag.report.html`); the report notebook
+displays the same sections.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from typing import Any
 import pandas as pd
 
 from robmrag.evaluate.config import SETTINGS
-from robmrag.report import figures, tables
+from robmrag.report import figures, html, tables
 
 # folders and files inside the run's reports folder (``base.reports``)
 TABLES = Path("tables")
@@ -65,6 +66,10 @@ class ReportResult:
         figure: The top-n / K figure.
         qualitative: The other stages' figures found.
         written: Every file written.
+        page_header: The reader's page's header (HTML): profile, counts, backends, commit.
+        sections: The reader's page's sections (:mod:`robmrag.report.html`), which the report
+            notebook displays too.
+        page: ``<reports>/report.html``.
     """
 
     header: str
@@ -82,6 +87,10 @@ class ReportResult:
     detectable: str = ""
     qualitative: list[Path] = field(default_factory=list)
     written: list[Path] = field(default_factory=list)
+    page_header: str = ""
+    sections: list[html.Section] = field(default_factory=list)
+    page: Path | None = None
+    css: str = html.CSS
 
 
 def qualitative_figures(folder: Path = Path("reports") / FIGURES) -> list[Path]:
@@ -96,6 +105,139 @@ def _backend_lines(df: pd.DataFrame) -> str:
         return "Backends: (no rows)\n"
     return "Backends (from the rows' `backends` field):\n\n" + "\n".join(
         f"- **{r.slot}**: {r.backend} — used by {r['used by']}" for _, r in df.iterrows()) + "\n"
+
+
+def _commit() -> str:
+    """The checkout's commit (``+ local changes`` when the tree differs), or why not known."""
+    import subprocess
+
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short=10", "HEAD"], capture_output=True,
+                             text=True, check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True, timeout=10
+                               ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (not a git checkout)"
+    return rev + (" + local changes" if dirty else "")
+
+
+def _page_header(P: Any, settings: dict[str, pd.DataFrame], n_line: str,
+                 backends: pd.DataFrame) -> str:
+    R = P.report
+    den = ("strict: every test episode counts, crashes and unparseable answers are failures"
+           if R.denominator == "strict" else "compatible: executed pulls only")
+    import re
+
+    # one line per backend: the same description with and without its device suffix is one
+    lines = sorted({(r.slot, re.sub(r" \[[a-z0-9:]+\]$", "", str(r.backend)))
+                    for _, r in backends.iterrows()})
+    be = "".join(f"<li><b>{html.esc(a)}</b>: {html.esc(b)}</li>" for a, b in lines)
+    return html.header_html([
+        ("Profile", f"<b>{html.esc(P.base.profile)}</b> (<code>params.yaml</code>; assets: "
+                    f"{html.esc(P.assets.source)}, split {html.esc(P.assets.split)}; training "
+                    f"seeds {list(P.base.train_seeds)})"),
+        ("Success", f"the instructed part moved by delta = {R.delta:g} in the pull's direction; "
+                    f"denominator {html.esc(den)}"),
+        ("Episodes", html.esc(n_line)),
+        ("Backends", "Stand-ins are named as such in each description; every neural part ran "
+                     "on the device its row names (the backends table at the end)."
+                     f"<ul>{be}</ul>"),
+        ("Commit", f"<code>{html.esc(_commit())}</code>"),
+    ])
+
+
+def _per_category_figure(P: Any, settings: dict[str, pd.DataFrame], avg: pd.DataFrame,
+                         root: Path) -> Path:
+    """RobMRAG's zero-shot and All rows beside the strongest measured baseline (by the seen
+    category-averaged ASR)."""
+    a = avg[(avg.source == tables.MEASURED) & (avg.split == "seen")
+            & avg.average.str.startswith("category-averaged")
+            & avg["train seed"].astype(str).isin(["—", "mean"])
+            & avg.setting.str.startswith(tables.BASELINE)]
+    show = [s for s in ("zero_shot", "all") if s in settings]
+    if len(a):
+        show.append(str(a.sort_values("ASR %", ascending=False).iloc[0].setting))
+    labels = {"zero_shot": "RobMRAG zero-shot", "all": "RobMRAG All (seeds pooled)",
+              **{s: s.replace(tables.BASELINE, "") + " (strongest baseline)"
+                 for s in show if s.startswith(tables.BASELINE)}}
+    return figures.per_category_figure(
+        {s: settings[s] for s in show}, labels, P.report.delta, root / FIGURES / "per_category.png",
+        f"{P.base.profile} profile: per-category ASR", P.report.denominator == "strict")
+
+
+def _galleries(P: Any, data: Path, root: Path) -> dict[str, Path]:
+    """The qualitative galleries of the zero-shot and All evaluations' episode cases."""
+    from robmrag.report.episodes import gallery_figure, load_cases, pick_cases
+    from robmrag.report.rows import rows_path
+
+    out = {}
+    s0 = int(P.base.train_seeds[0])
+    for setting, seed, label in (("zero_shot", None, "zero-shot"),
+                                 ("all", s0, f"All, training seed {s0}")):
+        folder = rows_path(data, setting, seed).parent / "cases"
+        cases = load_cases(folder) if folder.is_dir() else []
+        # drawn even with no cases (a panel that says so): the stage's outputs always exist
+        groups = pick_cases(cases, P.report.delta, per_group=3)
+        n = sum(len(v) for v in groups.values())
+        out[setting] = gallery_figure(
+            groups, root / FIGURES / f"gallery_{setting}.png", P.report.delta,
+            f"RobMRAG {label}: {n} of {len(cases)} kept episodes, by outcome "
+            f"(delta {P.report.delta:g})")
+    return out
+
+
+def _sections(t1: pd.DataFrame, avg: pd.DataFrame, t2: pd.DataFrame, sw: pd.DataFrame,
+              fails: pd.DataFrame, deltas_t: pd.DataFrame, mde_line: str, cap1: str, cap2: str,
+              cap3: str, per_cat: Path, galleries: dict[str, Path], sweep_fig: Path,
+              backends: pd.DataFrame, refs: pd.DataFrame, others: list[Path]
+              ) -> list[html.Section]:
+    from robmrag.assets.categories import category_names, get_category
+
+    cats = category_names()
+    half = {s: [c for c in cats if get_category(c).split == s] for s in ("seen", "unseen")}
+    legend = ("Bold: the best measured value of the column (none when all are 0). † mean of the training seeds. "
+              "Hover a cell for its episode count, a method for what it is.")
+    sw_show = sw.drop(columns=[c for c in ("reference",) if c in sw]) if len(sw) else sw
+    out = [
+        html.Section("Table 1 · ASR per category, test seen categories",
+                     html.table1_html(t1, avg, "seen", half["seen"]),
+                     html.esc(cap1) + " " + legend),
+        html.Section("Table 1 · test unseen categories",
+                     html.table1_html(t1, avg, "unseen", half["unseen"]), legend),
+        html.Section("Per-category results of the main settings", html.figure_html(per_cat)),
+        html.Section("Table 1 · averages both ways, with instance-clustered 95% intervals",
+                     html.frame_html(tables.display_frame(avg), label_columns=3)),
+        html.Section("Table 2 · ablations, paired against the full method on the same episodes",
+                     html.table2_html(t2), html.esc(cap2) + "<br>" + html.esc(mde_line)),
+        html.Section("Top-n and K sweeps (test seen categories)",
+                     html.figure_html(sweep_fig) + html.frame_html(
+                         tables.display_frame(sw_show), label_columns=2),
+                     html.esc(cap3)),
+        html.Section("Why episodes failed (% of episodes)",
+                     html.frame_html(tables.display_frame(fails)),
+                     "<code>wrong_part</code>: the contact was on another part than the "
+                     "instructed one; <code>slipped</code>: the suction cup let go; "
+                     "<code>off_object</code>: the contact missed the object."),
+        html.Section("ASR at every delta", html.frame_html(tables.display_frame(deltas_t),
+                                                           label_columns=2)),
+    ]
+    for setting, png in galleries.items():
+        out.append(html.Section(
+            f"Gallery · {'zero-shot' if setting == 'zero_shot' else 'All'}: what the method did",
+            html.figure_html(png),
+            "Per episode: the target observation with the predicted contact (red) and the "
+            "up (green) and forward (blue) directions; the retrieved reference with its pose; "
+            "the refined view with the transferred pose (when refinement chose a rotated view); "
+            "the frame after the pull. Grouped by outcome: successes, then failure reasons."))
+    out.append(html.Section("Figures of the other stages",
+                            "".join(f"<h3>{html.esc(p.stem.replace('_', ' '))}</h3>"
+                                    + html.figure_html(p) for p in others
+                                    if not p.stem.startswith(("gallery_", "per_category")))))
+    out.append(html.Section("Backends of every run and where the references came from",
+                            html.frame_html(backends, text_columns=("backend", "used by"))
+                            + html.frame_html(refs)))
+    return out
 
 
 def summary_metrics(averages: pd.DataFrame) -> dict:
@@ -313,10 +455,22 @@ def run_report(P: Any) -> ReportResult:
     _write(root / SUMMARY_PATH, json.dumps(summary_metrics(avg), indent=2) + "\n", written)
     for stem, frame in plot_tables(avg, t1, sw).items():
         _write(root / PLOTS / f"{stem}.csv", frame.to_csv(index=False), written)
+    # ---- the reader's page: per-category bars, the gallery, styled tables
+    per_cat = _per_category_figure(P, settings, avg, root)
+    written.append(per_cat)
+    galleries = _galleries(P, data, root)
+    written.extend(galleries.values())
+    page_header = _page_header(P, settings, n_line, backends)
+    sections = _sections(t1, avg, t2, sw, fails, deltas_t, mde_line, cap1, cap2, cap3, per_cat,
+                         galleries, fig, backends, refs, qualitative_figures(root / FIGURES))
+    page = root / "report.html"
+    page.write_text(html.report_page(f"RobMRAG benchmark report: {P.base.profile} profile",
+                                     page_header, sections), encoding="utf-8")
+    written.append(page)
     return ReportResult(header=header, table1=t1, table1_seen=seen_t, table1_unseen=unseen_t,
                         averages=tables.display_frame(avg), table2=t2_show,
                         sweeps=tables.display_frame(sw), failures=tables.display_frame(fails),
                         deltas=tables.display_frame(deltas_t), detectable=mde_line,
                         backends=backends, references=refs,
                         figure=fig, qualitative=qualitative_figures(root / FIGURES),
-                        written=written)
+                        written=written, page_header=page_header, sections=sections, page=page)
