@@ -391,6 +391,7 @@ stages:
       - ${base.data_dir}/ablate
       - ${base.data_dir}/baselines
       - ${base.data_dir}/testset/episodes.jsonl
+      - robmrag/refine
       - robmrag/report
       - robmrag/stages/report.py
       - robmrag/evaluate

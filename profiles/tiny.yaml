@@ -88,8 +88,8 @@ rollout:
   aia_move_steps: 200
   aia_follow: 0.5
 
-# The frozen test episodes.
-testset: {episodes_per_category: 1, max_candidates_per_episode: 4}
+# The frozen test episodes (dir null: <data_dir>/testset; a folder: read by every evaluation).
+testset: {episodes_per_category: 1, max_candidates_per_episode: 4, dir: null}
 
 # Encoders of retrieval (registry names of robmrag.encoders + settings); the kb stage stores
 # their features of every KB record. Field docs: robmrag/kb/config.py.
@@ -118,6 +118,7 @@ kb:
   feature_batch: 16
   browser_per_source: 6
   twin_threshold: 0.1
+  dir: null  # null: <data_dir>/kb; a folder: a KB built once, read by every evaluation
 
 # Hierarchical multimodal retrieval: BM25 over sim object names -> dense text (MiniLM) -> cross-source
 # below tau_den; visual top-n; Instance Matching Distance (tau_imd in this project's units, mean NN

@@ -27,9 +27,10 @@ def _testset_items(P, n_per_category: int) -> list | None:
     import json
 
     from robmrag.assets import load_asset
+    from robmrag.config import testset_dir
     from robmrag.sim.types import EpisodeSpec
 
-    path = Path(P.base.data_dir) / "testset" / "episodes.jsonl"
+    path = testset_dir(P) / "episodes.jsonl"
     if not path.exists():
         return None
     items, per = [], {}

@@ -167,10 +167,13 @@ class TestsetConfig:
             up on a category (each gets ``episodes.max_trials`` oracle pulls); the acceptance rate
             is reported per category.
             The acceptance test itself is the ``episodes`` section's (``accept_*``).
+        dir: The test set's folder: the testset stage writes it, every evaluation reads it
+            (``null``: ``<data_dir>/testset``).
     """
 
     episodes_per_category: int = 8
     max_candidates_per_episode: int = 6
+    dir: str | None = None
 
     def __post_init__(self) -> None:
         if self.episodes_per_category < 1:
@@ -341,6 +344,16 @@ def params_from_dict(raw: dict, file: str | None = None) -> Params:
         raise ConfigError(unknown[0], f"one of the sections {sorted(sections)}", file=file)
     built = {n: build_section(n, cls, raw.get(n), file) for n, cls in sections.items()}
     return Params(**built)
+
+
+def kb_dir(P: Params) -> Path:
+    """The KB's folder: ``kb.dir``, else ``<data_dir>/kb`` (the one place of this rule)."""
+    return Path(P.kb.dir) if P.kb.dir else Path(P.base.data_dir) / "kb"
+
+
+def testset_dir(P: Params) -> Path:
+    """The test set's folder: ``testset.dir``, else ``<data_dir>/testset``."""
+    return Path(P.testset.dir) if P.testset.dir else Path(P.base.data_dir) / "testset"
 
 
 def load_params(path: str | Path = "params.yaml") -> tuple[dict, Params]:

@@ -99,13 +99,14 @@ class RobMRAGMethod:
 
     def __init__(self, P: Any, spec: MethodSpec, kb: Any = None) -> None:
         import dataclasses
-        from pathlib import Path
 
         import robmrag.kb
         from robmrag.retrieval import Retriever
 
         self.P, self.spec = P, spec
-        self.kb = kb if kb is not None else robmrag.kb.load(Path(P.base.data_dir) / "kb")
+        from robmrag.config import kb_dir
+
+        self.kb = kb if kb is not None else robmrag.kb.load(kb_dir(P))
         rcfg = dataclasses.replace(P.retrieval, **spec.retrieval) if spec.retrieval else P.retrieval
         self.retriever = Retriever(self.kb, P.encoders, rcfg)
         self.k = P.refine.k if spec.refine_k is None else spec.refine_k

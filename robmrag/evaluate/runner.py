@@ -135,7 +135,9 @@ EVALUATION_CODE = ("evaluate", "methods", "retrieval", "refine", "generate", "en
 def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "") -> str:
     """Hash of what an evaluation's rows depend on: the method, the settings, the episodes, the
     KB index and the source of the code that computes a row (:data:`EVALUATION_CODE`)."""
-    kb_index = Path(P.base.data_dir) / "kb" / "index.parquet"
+    from robmrag.config import kb_dir
+
+    kb_index = kb_dir(P) / "index.parquet"
     return log_fingerprint({
         "spec": dataclasses.asdict(spec),
         "sections": {s: dataclasses.asdict(getattr(P, s)) for s in
@@ -198,8 +200,9 @@ def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path
     return pd.DataFrame([done[e["episode_id"]] for e in episodes])
 
 
-def load_episodes(data_dir: str | Path = "data", split: str | None = None) -> list[dict]:
-    """The frozen test episodes as dicts (``split`` filters seen/unseen)."""
-    path = Path(data_dir) / "testset" / "episodes.jsonl"
+def load_episodes(folder: str | Path = "data/testset", split: str | None = None) -> list[dict]:
+    """The frozen test episodes of the test-set ``folder`` (:func:`robmrag.config.testset_dir`)
+    as dicts (``split`` filters seen/unseen)."""
+    path = Path(folder) / "episodes.jsonl"
     eps = [json.loads(line) for line in path.read_text().splitlines()]
     return [e for e in eps if split is None or e.get("split") == split]

@@ -83,6 +83,8 @@ class KBConfig:
             mean over parameters of their normalised difference; 0.1 means every parameter
             within a tenth of its range on average and the same structure): a near-twin, not
             only a byte-identical one.
+        dir: The KB's folder: the kb stage writes it, every evaluation reads it (``null``:
+            ``<data_dir>/kb``). A KB built once can serve runs of other asset libraries.
     """
 
     sim_records_per_category: int = 12
@@ -103,6 +105,7 @@ class KBConfig:
     feature_batch: int = 16
     browser_per_source: int = 6
     twin_threshold: float = 0.1
+    dir: str | None = None
 
     def __post_init__(self) -> None:
         t = self.twin_threshold

@@ -6,7 +6,6 @@ and the instruction, and says in :meth:`describe` what it stands in for.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -110,8 +109,9 @@ def _depth_heuristic(P: Any, spec: Any, cfg: DepthHeuristicConfig) -> DepthHeuri
 # ---------------------------------------------------------------------------------- transfer
 def _kb(P: Any) -> Any:
     import robmrag.kb
+    from robmrag.config import kb_dir
 
-    return robmrag.kb.load(Path(P.base.data_dir) / "kb")
+    return robmrag.kb.load(kb_dir(P))
 
 
 class RandomReference(_Base):

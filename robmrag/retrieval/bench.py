@@ -128,7 +128,9 @@ def bench_retrieval(params: Any, sizes: tuple[int, ...] = (1000, 5000, 20000),
     out: dict[str, Any] = {"retrieval": {"top_n": cfg.top_n, "imd_reduce": cfg.imd_reduce,
                                          "tau_den": cfg.tau_den, "tau_imd": cfg.tau_imd},
                            "encoders": {k: e.describe() for k, e in encs.items()}}
-    kb_path = Path(kb_dir) if kb_dir is not None else Path(params.base.data_dir) / "kb"
+    from robmrag.config import kb_dir as params_kb_dir
+
+    kb_path = Path(kb_dir) if kb_dir is not None else params_kb_dir(params)
     small: Any
     try:
         small = robmrag.kb.load(kb_path)

@@ -301,11 +301,11 @@ class Retriever:
     def from_params(cls, params: Any, kb: Any = None) -> Retriever:
         """Build from :class:`robmrag.config.Params` (the KB at ``<data_dir>/kb`` by default)."""
         if kb is None:
-            from pathlib import Path
 
             import robmrag.kb
+            from robmrag.config import kb_dir
 
-            kb = robmrag.kb.load(Path(params.base.data_dir) / "kb")
+            kb = robmrag.kb.load(kb_dir(params))
         return cls(kb, params.encoders, params.retrieval)
 
     def describe(self) -> dict[str, Any]:

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robmrag.config import testset_dir
 from robmrag.evaluate.ablate_config import AblateItem, parse_item
 from robmrag.evaluate.method import MethodSpec
 from robmrag.evaluate.metrics import pooled, summarize
@@ -293,7 +294,7 @@ def run_ablate(P: Any, item: str) -> AblateResult:
     data = Path(P.base.data_dir)
     out = data / "ablate" / item
     out.mkdir(parents=True, exist_ok=True)
-    eps = subset_episodes(load_episodes(data, plan.split), plan.episodes_per_category,
+    eps = subset_episodes(load_episodes(testset_dir(P), plan.split), plan.episodes_per_category,
                           P.ablate.subset_seed, P.ablate.categories)
     summary: dict[str, Any] = {
         "item": item, "group": plan.item.group, "value": plan.item.value,

@@ -18,6 +18,7 @@ from typing import Any
 
 import pandas as pd
 
+from robmrag.config import testset_dir
 from robmrag.evaluate.method import MethodSpec
 from robmrag.evaluate.metrics import pooled, summarize
 from robmrag.evaluate.runner import evaluate, load_episodes
@@ -56,10 +57,9 @@ def run_baseline(P: Any, name: str) -> BaselineResult:
     if name not in B.methods:
         raise ValueError(f"baseline {name!r} is not in baselines.methods {list(B.methods)}")
     entry = get_method(name)
-    data = Path(P.base.data_dir)
     out = baseline_dir(P, name)
     out.mkdir(parents=True, exist_ok=True)
-    eps = subset_episodes(load_episodes(data), B.episodes_per_category, B.subset_seed)
+    eps = subset_episodes(load_episodes(testset_dir(P)), B.episodes_per_category, B.subset_seed)
     seeds: list[int | None] = ([int(s) for s in P.base.train_seeds] if entry.trained
                                else [None])
     setting = "trained" if entry.trained else "zero_shot"

@@ -24,6 +24,7 @@ from typing import Any
 
 import pandas as pd
 
+from robmrag.config import testset_dir
 from robmrag.evaluate.cases import case_episodes
 from robmrag.evaluate.config import SETTINGS
 from robmrag.evaluate.method import MethodSpec
@@ -132,7 +133,7 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
             if s is not None:
                 print(f"evaluate@{setting}: training seed {s} ({spec.checkpoint}, adapter "
                       f"{spec.adapter})", flush=True)
-            episodes = load_episodes(data)
+            episodes = load_episodes(testset_dir(P))
             # the gallery's pictures: zero-shot and the first training seed of All
             keep = (case_episodes(episodes, P.evaluate.gallery_per_category)
                     if s in (None, seeds[0]) else set())
@@ -258,7 +259,7 @@ def refinement_figure(P: Any, spec: MethodSpec, rows: pd.DataFrame,
         cand = cand.sort_values("needs_refinement", ascending=False, kind="stable")
     if not len(cand):
         return None
-    eps = {e["episode_id"]: e for e in load_episodes(P.base.data_dir)}
+    eps = {e["episode_id"]: e for e in load_episodes(testset_dir(P))}
     d = dict(eps[cand.iloc[0].episode_id])
     d.pop("split", None)
     ep = EpisodeSpec.from_dict(d)

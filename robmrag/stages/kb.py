@@ -61,8 +61,10 @@ class KBResult:
 
 
 def kb_dir(P: Params) -> Path:
-    """Where the KB lives."""
-    return Path(P.base.data_dir) / "kb"
+    """Where the KB lives (:func:`robmrag.config.kb_dir`)."""
+    from robmrag.config import kb_dir as _kb_dir
+
+    return _kb_dir(P)
 
 
 #: The package parts a KB trial is computed by (as the kb stage's DVC deps).
@@ -363,7 +365,9 @@ def write_split_report(P: Params, kb: Any, index: pd.DataFrame, lib_root: Path) 
     from robmrag.kb.split_report import render_split_figure, retrieve_test_episodes, split_report
 
     retrieval = None
-    eps_path = Path(P.base.data_dir) / "testset" / "episodes.jsonl"
+    from robmrag.config import testset_dir
+
+    eps_path = testset_dir(P) / "episodes.jsonl"
     if eps_path.is_file() and len(kb.df):
         from robmrag.retrieval import Retriever
 

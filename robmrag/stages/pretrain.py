@@ -75,6 +75,7 @@ def training_records(P: Any) -> tuple[Any, list[Any]]:
         ``(kb, records)``.
     """
     import robmrag.kb
+    from robmrag.config import kb_dir, testset_dir
     from robmrag.generate.datasets import (
         episode_instance_keys,
         load_library_index,
@@ -82,15 +83,15 @@ def training_records(P: Any) -> tuple[Any, list[Any]]:
     )
 
     data = Path(P.base.data_dir)
-    kb = robmrag.kb.load(data / "kb")
-    eps_path = data / "testset" / "episodes.jsonl"
+    kb = robmrag.kb.load(kb_dir(P))
+    eps_path = testset_dir(P) / "episodes.jsonl"
     test_keys: set[str] = set()
     if eps_path.is_file():
         test_keys = episode_instance_keys(
             [json.loads(x) for x in eps_path.read_text().splitlines() if x.strip()])
     recs = train_sim_records(kb, load_library_index(data), sorted(test_keys))
     if not recs:
-        raise ValueError(f"{data / 'kb'} holds no simulation record of a train instance: "
+        raise ValueError(f"{kb_dir(P)} holds no simulation record of a train instance: "
                          "build the KB first (dvc repro kb)")
     return kb, recs
 

@@ -316,7 +316,9 @@ def run_report(P: Any) -> ReportResult:
     # the measured baselines above ours, as in the paper's Table 1
     settings = {**baselines, **{s: r for s, r in ours.items() if len(r)}}
     runs = [tables.load_ablation(data / "ablate" / it, it) for it in P.ablate.items]
-    test_file = data / "testset" / "episodes.jsonl"
+    from robmrag.config import testset_dir
+
+    test_file = testset_dir(P) / "episodes.jsonl"
     n_test = len(test_file.read_text().splitlines()) if test_file.exists() else None
     per_run = {s: min(len(g) for _, g in tables.seed_parts(r)) for s, r in settings.items()}
     subset = {s for s in settings if s.startswith(tables.BASELINE)

@@ -64,8 +64,10 @@ class TestsetResult:
 
 
 def testset_dir(P: Params) -> Path:
-    """Where the test set lives."""
-    return Path(P.base.data_dir) / "testset"
+    """Where the test set lives (:func:`robmrag.config.testset_dir`)."""
+    from robmrag.config import testset_dir as _testset_dir
+
+    return _testset_dir(P)
 
 
 #: The package parts a test-set trial is computed by (as the testset stage's DVC deps).

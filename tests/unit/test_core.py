@@ -157,6 +157,18 @@ def test_reports_follow_the_data_folder_and_never_overwrite_the_projects() -> No
         build_section("base", BaseConfig, {"data_dir": "runs/a", "reports_dir": "reports"})
 
 
+def test_the_kb_and_the_test_set_can_come_from_named_folders() -> None:
+    from pathlib import Path
+
+    from robmrag.config import kb_dir, testset_dir
+
+    P = params_from_dict({"base": {"data_dir": "runs/b"}})
+    assert (kb_dir(P), testset_dir(P)) == (Path("runs/b/kb"), Path("runs/b/testset"))
+    P = params_from_dict({"base": {"data_dir": "runs/b"}, "kb": {"dir": "shared/kb"},
+                          "testset": {"dir": "shared/testset"}})
+    assert (kb_dir(P), testset_dir(P)) == (Path("shared/kb"), Path("shared/testset"))
+
+
 _OFFSET = 0
 
 
