@@ -90,9 +90,11 @@ def per_category_figure(settings: dict[str, pd.DataFrame], labels: dict[str, str
     from robmrag.assets.categories import category_names, get_category
     from robmrag.evaluate.metrics import per_category
 
-    cats = category_names()
-    halves = [[c for c in cats if get_category(c).split == s] for s in ("seen", "unseen")]
     names = [s for s in settings if len(settings[s])]
+    present = set().union(*(set(settings[s].category) for s in names)) if names else set()
+    cats = [c for c in category_names() if c in present] or category_names()
+    halves = [[c for c in cats if get_category(c).split == s] for s in ("seen", "unseen")]
+    halves = [h or ["(none)"] for h in halves]
     fig, axes = plt.subplots(1, 2, figsize=(13.5, (0.09 + 0.07 * len(names)) * len(halves[0])
                                             + 1.4),
                              gridspec_kw={"width_ratios": [len(halves[0]), len(halves[1])]})

@@ -137,7 +137,9 @@ def table1_html(t1: pd.DataFrame, averages: pd.DataFrame, split: str, categories
     asr = t1[t1.kind == "ASR %"]
     ns = t1[t1.kind == "n"]
     measured, paper = asr[asr.source == MEASURED], asr[asr.source == PAPER]
-    cols = [c for c in categories if c in t1.columns]
+    from robmrag.report.tables import present_categories
+
+    cols, absent = present_categories(t1, [c for c in categories if c in t1.columns])
     best = {c: measured[c].max(skipna=True) for c in [*cols, avg_col]}
     a = averages[(averages.source == MEASURED) & (averages.split == split)
                  & averages.average.str.startswith("category-averaged")
@@ -178,8 +180,10 @@ def table1_html(t1: pd.DataFrame, averages: pd.DataFrame, split: str, categories
                         f"{esc(name)} (paper)</td>"
                         + "".join(f"<td>{_num(r[c], 1)}</td>" for c in cols)
                         + f"<td class='avg'>{_num(r[avg_col], 1)}</td></tr>")
+    note = ("" if not absent else "<p class='note'>No test episodes (left out): "
+            + esc(", ".join(absent)) + ".</p>")
     return (f"<table class='rm t1'><thead>{head}</thead><tbody>" + "".join(rows)
-            + "</tbody></table>")
+            + "</tbody></table>" + note)
 
 
 def table2_html(t2: pd.DataFrame) -> str:

@@ -269,14 +269,28 @@ def averages_table(settings: Mapping[str, pd.DataFrame], delta: float, strict: b
                                        "n instances"])
 
 
+def present_categories(t1: pd.DataFrame, categories: Sequence[str] | None = None
+                       ) -> tuple[list[str], list[str]]:
+    """``(with episodes, absent)``: the categories (of ``categories``, default all 30, in order)
+    where some measured row of :func:`table1` has episodes, and those where none has (a partial
+    asset library); with no measured rows every category counts as present."""
+    cats = list(categories or category_names())
+    n = t1[(t1.kind == "n") & (t1.source == MEASURED)]
+    if not len(n):
+        return cats, []
+    has = {c for c in cats if c in n and (n[c].fillna(0) > 0).any()}
+    return [c for c in cats if c in has], [c for c in cats if c not in has]
+
+
 def format_table1(t1: pd.DataFrame, split: str | None = None) -> pd.DataFrame:
     """Strings for display: measured ASR to 1 decimal, the paper's to 2, ``n`` as integers.
+    Categories with no episodes in any measured row are left out (:func:`present_categories`).
 
     Args:
         t1: :func:`table1`'s frame.
         split: ``seen`` or ``unseen`` keeps that split's categories and averages only.
     """
-    cats = category_names()
+    cats, _ = present_categories(t1)
     if split is not None:
         cats = [c for c in cats if get_category(c).split == split]
         avg = [a for a in AVG_COLUMNS if a.startswith(split)]

@@ -359,6 +359,9 @@ def run_report(P: Any) -> ReportResult:
     cap1 = (f"Table 1: per-category ASR (%), {P.base.profile} profile, delta {R.delta:g}, "
             f"{R.denominator} denominator. Measured: {n_line}. Paper rows: reported in the paper "
             "(Qwen2-VL-7B on PartNet-Mobility; columns mapped in the RobMRAG order).")
+    _, absent = tables.present_categories(t1)
+    if absent:
+        cap1 += f" Categories with no test episodes (left out): {', '.join(absent)}."
     md1 = (f"# Table 1: ASR per category\n\n{cap1}\n\n## Test seen split\n\n"
            + tables.to_markdown(seen_t) + "\n\n## Test unseen split\n\n"
            + tables.to_markdown(unseen_t)

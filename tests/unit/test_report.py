@@ -244,3 +244,22 @@ def test_ablate_items_parse_and_subset_is_fixed() -> None:
     assert p.split == "seen" and p.spec is not None and p.spec.refine_k == 3
     c = plan_item(P, "components-text_cos")
     assert c.spec is not None and c.spec.retrieval == {"use_imd": False} and c.split is None
+
+
+def test_tables_keep_the_categories_with_episodes_and_name_the_absent() -> None:
+    from robmrag.report.html import table1_html
+    from robmrag.report.tables import AVG_COLUMNS, format_table1, present_categories
+
+    cats = category_names()
+    t1 = pd.DataFrame([{"source": "measured", "setting": "zero_shot", "kind": "ASR %",
+                        **{c: 50.0 for c in cats}, **dict.fromkeys(AVG_COLUMNS, 50.0)},
+                       {"source": "measured", "setting": "zero_shot", "kind": "n",
+                        **{c: (4.0 if c in ("Safe", "Toilet") else 0.0) for c in cats},
+                        **dict.fromkeys(AVG_COLUMNS, 4.0)}],
+                      index=["Ours (Zero-shot) [measured]", "Ours (Zero-shot) [n episodes]"])
+    present, absent = present_categories(t1)
+    assert present == ["Safe", "Toilet"] and len(absent) == 28
+    assert [c for c in format_table1(t1, "seen").columns if c in cats] == ["Safe"]
+    avg = pd.DataFrame(columns=["source", "split", "average", "train seed", "setting", "lo", "hi"])
+    page = table1_html(t1, avg, "seen", [c for c in cats if c != "Toilet"])
+    assert ">Safe<" in page and ">Door<" not in page and "No test episodes (left out): Door" in page
