@@ -115,3 +115,43 @@ def gallery_figure(groups: dict[str, list[dict[str, Any]]], out: str | Path, del
         axes[0, 0].text(0.5, 0.5, "no episode cases", ha="center", va="center")
     fig.suptitle(title, fontsize=11)
     return save_figure(fig, Path(out), rect=(0, 0, 1, 0.98))
+
+
+def draw_episode(obs: Any, action: Any, views: dict[str, Any] | None, outcome: Any,
+                 out: str | Path, *, episode: Any = None, final_rgb: np.ndarray | None = None,
+                 delta: float = 0.01) -> Path:
+    """One episode as a gallery row (:data:`PANELS`), from a notebook or script.
+
+    Args:
+        obs: The observation the method saw (``rgb``, ``intrinsics``).
+        action: The :class:`~robmrag.sim.types.PoseAction` (or ``None``).
+        views: The method's ``last_views`` (``RobMRAGMethod.last_views``), or ``None``.
+        outcome: The :class:`~robmrag.sim.types.EpisodeOutcome` of the pull.
+        out: The PNG to write.
+        episode: The :class:`~robmrag.sim.types.EpisodeSpec` (category and instruction for the
+            caption).
+        final_rgb: The frame after the pull, if rendered.
+        delta: The success threshold of the caption.
+    """
+    views = views or {}
+
+    def pose(p: Any) -> Any:
+        return None if p is None else [list(map(float, p[0])), p[1] and list(map(float, p[1])),
+                                       p[2] and list(map(float, p[2]))]
+
+    pred = None if action is None else pose((action.contact_px, action.up_cam,
+                                              action.forward_cam))
+    instruction = getattr(episode, "instruction", "")
+    row = {"category": getattr(episode, "category", ""), "split": "",
+           "instruction": instruction, "failure": outcome.failure, "dq": outcome.dq,
+           "reference_id": None, **{f"success@{k}": v for k, v in outcome.success.items()}}
+    case = {"observation": np.asarray(obs.rgb), "final": final_rgb,
+            "reference": views.get("reference_rgb"), "refined": views.get("refined_rgb"),
+            "meta": {"row": row, "predicted_pose": pred,
+                     "intrinsics": np.asarray(obs.intrinsics).tolist(),
+                     "reference_pose": pose(views.get("reference_pose")),
+                     "refined_pose": pose(views.get("refined_pose")),
+                     "reference_intrinsics": None if views.get("reference_intrinsics") is None
+                     else np.asarray(views["reference_intrinsics"]).tolist()}}
+    return gallery_figure({outcome_label(row, delta): [case]}, out, delta,
+                          instruction or "one episode")

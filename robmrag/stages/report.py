@@ -37,8 +37,11 @@ TABLES = Path("tables")
 FIGURES = Path("figures")
 PLOTS = Path("plots")
 SUMMARY_PATH = Path("metrics/summary.json")
-#: The settings of the headline metrics (:func:`summary_metrics`), RobMRAG's rows of Table 1.
+#: The settings of the headline metrics (:func:`summary_metrics`), RobMRAG's rows of Table 1,
+#: and the (setting, split) pairs it reports (the paper's Local row is the seen split's).
 SUMMARY_SETTINGS = ("zero_shot", "all", "local")
+SUMMARY_KEYS = (("zero_shot", "seen"), ("zero_shot", "unseen"), ("all", "seen"),
+                ("all", "unseen"), ("local", "seen"))
 #: The figure this stage writes (left out of the qualitative figures).
 SWEEP_FIGURE = FIGURES / "ablation_topn_k.png"
 #: Qualitative figures of other stages, in report order (others follow by name).
@@ -241,25 +244,26 @@ def _sections(t1: pd.DataFrame, avg: pd.DataFrame, t2: pd.DataFrame, sw: pd.Data
 
 
 def summary_metrics(averages: pd.DataFrame) -> dict:
-    """The headline metrics file: per split, RobMRAG's ASR (%) in each Table 1 setting, the
-    paper's AVG (category-averaged, the mean over training seeds for trained settings), and the
-    number of test episodes per split. A handful of keys, so that ``dvc metrics show`` fits a
-    terminal; everything else is in ``report.json`` and the tables."""
+    """The headline metrics file: RobMRAG's ASR (%) per Table 1 setting and split, the paper's
+    AVG (category-averaged; the mean over training seeds for trained settings), and the test
+    episodes per split. Flat keys (``zs_seen``, ``zs_unseen``, ``all_seen``, ``all_unseen``,
+    ``local_seen``, ``n_seen``, ``n_unseen``), so that ``dvc metrics show`` fits 120 columns;
+    everything else is in ``report.json`` and the tables."""
     a = averages[(averages.source == tables.MEASURED)
                  & averages.average.str.startswith("category-averaged")
                  & averages.setting.isin(SUMMARY_SETTINGS)
-                 & averages["train seed"].isin(["—", "mean"])]
+                 & averages["train seed"].astype(str).isin(["—", "mean"])]
     out: dict = {}
+    for setting, split in SUMMARY_KEYS:
+        sub = a[(a.setting == setting) & (a.split == split)]
+        if len(sub) and not math.isnan(float(sub.iloc[0]["ASR %"])):
+            key = "zs" if setting == "zero_shot" else setting
+            out[f"{key}_{split}"] = round(float(sub.iloc[0]["ASR %"]), 1)
     for split in ("seen", "unseen"):
-        sub = a[a.split == split]
-        vals = {r.setting: round(float(r["ASR %"]), 1) for _, r in sub.iterrows()
-                if not math.isnan(float(r["ASR %"]))}
-        if vals:
-            out[split] = {s: vals[s] for s in SUMMARY_SETTINGS if s in vals}
-            # local's count is per seed ("38/13/24"): the test episodes are zero-shot's
-            n = pd.to_numeric(sub["n episodes"], errors="coerce").max()
-            if not math.isnan(float(n)):
-                out[split]["n"] = int(n)
+        # local's count is per seed ("38/13/24"): the test episodes are zero-shot's
+        n = pd.to_numeric(a[a.split == split]["n episodes"], errors="coerce").max()
+        if not math.isnan(float(n)):
+            out[f"n_{split}"] = int(n)
     return out
 
 

@@ -140,10 +140,47 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
     status = subprocess.run([*dvc, "status"], cwd=repo, env=env, capture_output=True, text=True)
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
 
+    _library_example_runs(repo, env)
+    _reports_for_readers(repo, dvc, env)
     _kill_and_resume_evaluation(repo, env, testset["episodes"])
     _kill_one_worker_of_evaluation(repo, env, testset["episodes"])
     # no process of the whole run tried to reach the network
     assert not net_log.exists(), net_log.read_text()[:2000]
+
+
+def _library_example_runs(repo: Path, env: dict) -> None:
+    """README § "The library": its code block, and the example notebook that repeats it, run on
+    the pipeline's data and draw the episode."""
+    import re
+
+    readme = (repo / "README.md").read_text()
+    block = re.search(r"<!-- example:library -->\s*```python\n(.*?)```", readme, re.S)
+    assert block, "README.md has no library example block"
+    (repo / "readme_example.py").write_text(block.group(1))
+    for script, png in (("readme_example.py", "episode.png"),
+                        ("notebooks/examples/one_episode.py", "episode.png")):
+        (repo / png).unlink(missing_ok=True)
+        run = subprocess.run([sys.executable, script], cwd=repo, env=env, capture_output=True,
+                             text=True, timeout=600)
+        assert run.returncode == 0, script + run.stdout[-2000:] + run.stderr[-3000:]
+        assert "->" in run.stdout and (repo / png).stat().st_size > 20_000, run.stdout[-1000:]
+
+
+def _reports_for_readers(repo: Path, dvc: list[str], env: dict) -> None:
+    """The reader's page, the one headline metrics file and the declared plots."""
+    page = (repo / "reports/report.html").read_text()
+    assert "Table 1" in page and "Gallery" in page and "<table class='rm t1'>" in page
+    assert "In [" not in page and "Out[" not in page  # no notebook prompts or code
+    summary = json.loads((repo / "reports/metrics/summary.json").read_text())
+    assert {"zs_seen", "zs_unseen", "all_seen", "n_seen"} <= set(summary), summary
+    shown = subprocess.run([*dvc, "metrics", "show"], cwd=repo, env=env, capture_output=True,
+                           text=True)
+    assert shown.returncode == 0 and "summary.json" in shown.stdout, shown.stdout + shown.stderr
+    assert max(len(line) for line in shown.stdout.splitlines()) <= 120, shown.stdout
+    plots = subprocess.run([*dvc, "plots", "show", "--json"], cwd=repo, env=env,
+                           capture_output=True, text=True)
+    assert plots.returncode == 0, plots.stderr[-2000:]
+    assert "sweep_k.csv" in plots.stdout and "per_category.csv" in plots.stdout
 
 
 #: Row fields that do not depend on timing (what a resumed run must reproduce exactly).
