@@ -100,6 +100,7 @@ def run_stage(
         parameters["item"] = item
         suffix = "@" + "-".join(f"{v}" for v in item.values())
     out_dir.mkdir(parents=True, exist_ok=True)
+    quiet_libraries()
     out = out_dir / f"{source.stem}{suffix}.ipynb"
     tmp_in = out_dir / f".{source.stem}{suffix}.input.ipynb"
     jupytext.write(nb, tmp_in)
@@ -122,6 +123,21 @@ def run_stage(
     if html is not None:
         export_html(out, html)
     return out
+
+
+#: Environment of a stage's kernel and workers: third-party progress bars and tqdm's
+#: "IProgress not found" warning off (model loading printed them at every stage); the stages'
+#: own progress lines (:mod:`robmrag.progress`) and every other warning stay.
+QUIET_ENV = {"TQDM_DISABLE": "1", "HF_HUB_DISABLE_PROGRESS_BARS": "1",
+             "PYTHONWARNINGS": "ignore:IProgress not found"}
+
+
+def quiet_libraries() -> None:
+    """Set :data:`QUIET_ENV` for the kernel about to start (values already set are kept)."""
+    import os
+
+    for k, v in QUIET_ENV.items():
+        os.environ.setdefault(k, v)
 
 
 def ipc_kernel_manager() -> type:
