@@ -45,8 +45,10 @@ table.t1 th.cat { writing-mode: vertical-rl; transform: rotate(180deg); height: 
 table.t1 td { min-width: 30px; } table.t1 td.avg, table.t1 th.avg { background: #f7f7fb; }
 table.t1 tr.divider td { background: #fff8e6; color: #7a5b00; font-style: italic;
   text-align: left; font-size: 11.5px; border-top: 2px solid #e0c36b; }
-table.t1 tr.paper td { color: #6b6b6b; font-style: italic; }
+table.t1 tr.paper td, table.t2 tr.paper td { color: #6b6b6b; font-style: italic; }
 span.ci { display: block; color: #777; font-size: 10px; white-space: nowrap; }
+table.t2 span.ci { white-space: normal; max-width: 150px; margin-left: auto; }
+table.t2 td.label { white-space: normal; max-width: 230px; }
 b.best { color: #000; }
 img.fig { max-width: 100%; border: 1px solid #eee; margin: 6px 0; }
 """
