@@ -34,8 +34,8 @@ def outcome_label(row: dict, delta: float) -> str:
 
 
 def load_cases(folder: str | Path) -> list[dict[str, Any]]:
-    """Every case under ``folder`` (``*.npz``), in episode order."""
-    return [load_case(p) for p in sorted(Path(folder).glob("*.npz"))]
+    """Every case under ``folder`` (``**/*.npz``: episode ids hold slashes), in episode order."""
+    return [load_case(p) for p in sorted(Path(folder).rglob("*.npz"))]
 
 
 def pick_cases(cases: Sequence[dict[str, Any]], delta: float, per_group: int = 3
@@ -95,14 +95,16 @@ def gallery_figure(groups: dict[str, list[dict[str, Any]]], out: str | Path, del
     fig, axes = plt.subplots(n, len(PANELS), figsize=(3.0 * len(PANELS), 3.25 * n),
                              squeeze=False)
     for i, (group, case) in enumerate(rows):
+        shape = np.asarray(case["observation"]).shape
         for j, img in enumerate(case_images(case)):
             ax = axes[i, j]
             ax.set_xticks([])
             ax.set_yticks([])
-            if img is None:
-                ax.text(0.5, 0.5, "kept the original view" if j == 2 else "—",
+            if img is None:  # a blank panel of the same size, saying why
+                ax.imshow(np.full(shape, 245, dtype=np.uint8))
+                ax.text(shape[1] / 2, shape[0] / 2,
+                        "kept the original view" if j == 2 else "—",
                         ha="center", va="center", fontsize=9, color="0.4")
-                ax.set_facecolor("0.96")
             else:
                 ax.imshow(img)
             if i == 0:

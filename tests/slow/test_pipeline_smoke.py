@@ -157,13 +157,14 @@ def _library_example_runs(repo: Path, env: dict) -> None:
     block = re.search(r"<!-- example:library -->\s*```python\n(.*?)```", readme, re.S)
     assert block, "README.md has no library example block"
     (repo / "readme_example.py").write_text(block.group(1))
-    for script, png in (("readme_example.py", "episode.png"),
-                        ("notebooks/examples/one_episode.py", "episode.png")):
-        (repo / png).unlink(missing_ok=True)
+    for script, printed in (("readme_example.py", " -> "),
+                            ("notebooks/examples/one_episode.py", " | ")):
+        png = repo / "episode.png"
+        png.unlink(missing_ok=True)
         run = subprocess.run([sys.executable, script], cwd=repo, env=env, capture_output=True,
                              text=True, timeout=600)
         assert run.returncode == 0, script + run.stdout[-2000:] + run.stderr[-3000:]
-        assert "->" in run.stdout and (repo / png).stat().st_size > 20_000, run.stdout[-1000:]
+        assert printed in run.stdout and png.stat().st_size > 20_000, run.stdout[-1000:]
 
 
 def _reports_for_readers(repo: Path, dvc: list[str], env: dict) -> None:
@@ -180,7 +181,10 @@ def _reports_for_readers(repo: Path, dvc: list[str], env: dict) -> None:
     plots = subprocess.run([*dvc, "plots", "show", "--json"], cwd=repo, env=env,
                            capture_output=True, text=True)
     assert plots.returncode == 0, plots.stderr[-2000:]
-    assert "sweep_k.csv" in plots.stdout and "per_category.csv" in plots.stdout
+    drawn = {k for k, v in json.loads(plots.stdout)["data"].items() if v}
+    # the tiny profile sweeps K only and trains one learned baseline: those plots stay empty
+    assert {"ASR vs K (seen split, sweep backbone)", "Pretraining loss (seed 0)",
+            "ASR per category (RobMRAG zero-shot and All, seed means)"} <= drawn, drawn
 
 
 #: Row fields that do not depend on timing (what a resumed run must reproduce exactly).
