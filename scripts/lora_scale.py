@@ -182,7 +182,7 @@ def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path) -
     res["adapter"] = {"files": files, "r": cfg.get("r"), "lora_alpha": cfg.get("lora_alpha"),
                       "target_modules": sorted(cfg.get("target_modules") or []),
                       "peft_type": cfg.get("peft_type")}
-    del opt
+    opt.zero_grad(set_to_none=True)  # (the optimizer's state goes with the function's frame)
     base = model.get_base_model() if hasattr(model, "get_base_model") else model
     base = model.unload() if hasattr(model, "unload") else base
     reloaded = PeftModel.from_pretrained(base, str(folder))
@@ -219,9 +219,6 @@ def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path) -
                        "decoding": "greedy, KV cache, HF generate (no constrained decoding)",
                        "peak_memory_gib": round(torch.cuda.max_memory_allocated() / 2**30, 2)
                        if cuda else None}
-    del model, reloaded, base
-    if cuda:
-        torch.cuda.empty_cache()
     return res
 
 
@@ -252,6 +249,8 @@ def main(argv: list[str] | None = None) -> None:
                  else "cpu", "command": " ".join(sys.argv), "sizes": {}}
     adapters = args.adapters or Path(tempfile.mkdtemp(prefix="lora_scale_"))
     for size in args.sizes.split(","):
+        if torch.cuda.is_available():
+            torch.cuda.empty_cache()  # the previous size's model went with its frame
         t0 = time.perf_counter()
         try:
             res["sizes"][size] = run_size(size, args.steps, args.batch, args.gen_batch, adapters)
