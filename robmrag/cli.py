@@ -75,6 +75,23 @@ def _cmd_bench(args: argparse.Namespace) -> None:
         print(json.dumps({"bench": what, **result}, sort_keys=True, default=str), flush=True)
 
 
+def _cmd_serve(args: argparse.Namespace) -> None:
+    import os
+
+    from robmrag.serve.openai_server import build_server
+
+    adapters = dict(a.split("=", 1) for a in args.adapter)
+    key = os.environ.get(args.api_key_env) if args.api_key_env else None
+    server = build_server(args.checkpoint, adapters, name=args.name, host=args.host,
+                          port=args.port, api_key=key, device=args.device)
+    print(f"robmrag serve: {sorted(server.models)} at {server.url}"
+          + (f" (API key from ${args.api_key_env})" if key else ""), flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        server.stop()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``robmrag`` console script."""
     ap = argparse.ArgumentParser(prog="robmrag", description="RobMRAG benchmark tools")
@@ -107,6 +124,18 @@ def main(argv: list[str] | None = None) -> None:
                     help="where 'scaling' / 'retrieval' write their JSON (default "
                          "reports/metrics/bench_scaling.json / bench_retrieval.json)")
     be.set_defaults(func=_cmd_bench)
+    sv = sub.add_parser("serve", help="an OpenAI-compatible server over a local MLLM checkpoint "
+                                      "(loopback; LoRA adapters by name)")
+    sv.add_argument("--checkpoint", required=True, help="e.g. data/pretrain/seed0/model")
+    sv.add_argument("--adapter", action="append", default=[], metavar="NAME=FOLDER",
+                    help="a LoRA adapter served as model NAME (repeatable)")
+    sv.add_argument("--name", default="robmrag-base", help="the base model's served name")
+    sv.add_argument("--host", default="127.0.0.1")
+    sv.add_argument("--port", type=int, default=8000)
+    sv.add_argument("--device", default="cpu")
+    sv.add_argument("--api-key-env", default=None,
+                    help="environment variable holding the key requests must carry")
+    sv.set_defaults(func=_cmd_serve)
     args = ap.parse_args(argv)
     args.func(args)
 

@@ -58,6 +58,8 @@ def _device(key: str, v: object) -> None:
 
 #: ``generator.decoding`` values.
 DECODINGS = ("free", "answer_format")
+BACKENDS = ("local", "openai")
+STRUCTURED_OUTPUTS = ("guided_regex", "regex", "none")
 
 
 @dataclass(frozen=True)
@@ -93,6 +95,21 @@ class GeneratorConfig:
             decoding constrained to the canonical answer template: the model writes only the
             numbers; :mod:`robmrag.generate.constrained`). Either way the text is parsed and an
             unparseable answer is a failure.
+        backend: ``local`` (the checkpoint runs in this process) or ``openai``: an
+            OpenAI-compatible server (vLLM, SGLang, :mod:`robmrag.serve.openai_server`) answers
+            over HTTP (:mod:`robmrag.generate.openai_client`); ``checkpoint`` is then not loaded.
+        base_url: The server's API root, e.g. ``http://127.0.0.1:8000/v1`` (``openai`` only).
+        served_model: The model name the server serves the base model under (zero-shot rows).
+        served_adapter: The name the server serves the LoRA adapter under (fine-tuned rows:
+            ``vllm serve ... --lora-modules NAME=PATH``); ``null``: ``served_model``.
+        api_key_env: The environment variable holding the API key (``null``: no key). The key
+            itself never appears in params, logs, rows, metrics or reports.
+        timeout_s: Seconds one request may take.
+        retries: Further attempts after a timeout, a refused connection or a 429 / 5xx answer
+            (with backoff); a request that still fails is a failed episode with the reason.
+        structured_output: The request field that carries the answer's regular expression
+            (:func:`robmrag.generate.constrained.answer_regex`) with ``decoding:
+            answer_format``: ``guided_regex`` (vLLM), ``regex`` (SGLang), or ``none``.
     """
 
     checkpoint: str | None = "models/Qwen2-VL-7B-Instruct"
@@ -106,6 +123,14 @@ class GeneratorConfig:
     point_scale: str = "auto"
     pick: str = "first"
     decoding: str = "free"
+    backend: str = "local"
+    base_url: str | None = None
+    served_model: str | None = None
+    served_adapter: str | None = None
+    api_key_env: str | None = None
+    timeout_s: float = 60.0
+    retries: int = 2
+    structured_output: str = "guided_regex"
 
     def __post_init__(self) -> None:
         """Validate the fields."""
@@ -126,6 +151,27 @@ class GeneratorConfig:
                 raise ConfigError("generator.image_side",
                                   "a multiple of 28 (patch 14 x merge 2) or null",
                                   got=self.image_side)
+        if self.backend not in BACKENDS:
+            raise ConfigError("generator.backend", "one of " + ", ".join(BACKENDS),
+                              got=self.backend)
+        if self.backend == "openai":
+            if not (isinstance(self.base_url, str) and self.base_url.startswith(
+                    ("http://", "https://"))):
+                raise ConfigError("generator.base_url", "the server's API root, e.g. "
+                                  "http://127.0.0.1:8000/v1 (generator.backend: openai)",
+                                  got=self.base_url)
+            if not self.served_model:
+                raise ConfigError("generator.served_model", "the model name the server serves "
+                                  "(generator.backend: openai)", got=self.served_model)
+        if self.api_key_env is not None and not str(self.api_key_env).isidentifier():
+            raise ConfigError("generator.api_key_env", "the NAME of an environment variable "
+                              "(never the key itself) or null", got="<not shown>")
+        _number_in("generator.timeout_s", self.timeout_s, 0.0, 3600.0, lo_open=True)
+        _int_at_least("generator.retries", self.retries, 0)
+        if self.structured_output not in STRUCTURED_OUTPUTS:
+            raise ConfigError("generator.structured_output",
+                              "one of " + ", ".join(STRUCTURED_OUTPUTS),
+                              got=self.structured_output)
         if self.decoding not in DECODINGS:
             raise ConfigError("generator.decoding", "one of " + ", ".join(DECODINGS),
                               got=self.decoding)

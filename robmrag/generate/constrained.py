@@ -131,6 +131,24 @@ class AnswerAutomaton:
         return self.accepts(self.step(self.start, text))
 
 
+def answer_regex() -> str:
+    """The canonical answer as a regular expression: the same template and number slots as
+    :class:`AnswerAutomaton` (what an OpenAI-compatible server's structured-output option, vLLM's
+    ``guided_regex`` or SGLang's ``regex``, enforces instead of the local logits processor)."""
+    def escape(t: str) -> str:  # metacharacters only (servers' regex dialects vary on the rest)
+        return "".join("\\" + c if c in ".^$*+?{}[]\\|()" else c for c in t)
+
+    text = format_answer(PoseAction((10.0, 20.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)), 100, 100)
+    spans = number_spans(text, merge_spaced_digits=False)
+    out, pos = [], 0
+    for k, (a, b) in enumerate(spans):
+        out.append(escape(text[pos:a]))
+        out.append(("-?" if k >= 2 else "") + r"(?:0\.[0-9]{2}|1\.00)")
+        pos = b
+    out.append(escape(text[pos:]))
+    return "".join(out)
+
+
 def token_strings(tokenizer: Any) -> list[str]:
     """Every token id's text (``decode([id])``; special tokens decode to their markers)."""
     n = len(tokenizer)

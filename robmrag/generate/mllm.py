@@ -492,42 +492,71 @@ class MLLMGenerator:
             results += self._generate_chunk(list(inputs[i:i + bs]))
         return results
 
+    def _generate_encoded(self, encs: list[dict[str, torch.Tensor]], constrained: bool,
+                          max_new_tokens: int | None = None, want_head: bool = False
+                          ) -> tuple[list[list[int]], Any]:
+        """Greedy continuations of encoded prompts (left-padded into one batch): each row's new
+        token ids up to and including its end token, and the pose-head input (or ``None``)."""
+        b = self.bundle
+        batch = collate(encs, self.pad_id, padding_side="left")
+        kw = model_inputs(batch, self.device, model_dtype(b.model))
+        gc = self._generation_config()
+        if max_new_tokens is not None:
+            gc.max_new_tokens = int(max_new_tokens)
+        gc.return_dict_in_generate = True
+        gc.output_hidden_states = want_head
+        extra: dict[str, Any] = {}
+        if constrained:
+            extra["logits_processor"] = LogitsProcessorList(
+                [self._answer_constraint(kw["input_ids"].shape[1], gc.eos_token_id)])
+        with torch.inference_mode():
+            out = b.model.generate(**kw, generation_config=gc, **extra)
+        new = out.sequences[:, kw["input_ids"].shape[1]:]
+        eos = gc.eos_token_id
+        eos_ids = set(eos if isinstance(eos, list) else [eos])
+        rows = []
+        for j in range(new.shape[0]):
+            ids = new[j].tolist()
+            n = next((k + 1 for k, t in enumerate(ids) if t in eos_ids), len(ids))
+            rows.append(ids[:n])
+        hidden = out.hidden_states[0][-1][:, -1] if want_head else None
+        return rows, hidden
+
+    def decode(self, ids: Sequence[int]) -> str:
+        """The answer text of generated token ids (special tokens removed)."""
+        return str(self.bundle.tokenizer.decode(list(ids), skip_special_tokens=True)).strip()
+
+    def complete(self, user_text: str, images: Sequence[np.ndarray], constrained: bool,
+                 max_new_tokens: int | None = None) -> tuple[str, int, int]:
+        """Answer one chat prompt (text + images) as the local path answers a
+        :class:`GenerationInput`: ``(text, prompt tokens, new tokens)``. What an
+        OpenAI-compatible server over this model runs (:mod:`robmrag.serve.openai_server`)."""
+        enc = encode_prompt(self.bundle.processor, user_text, images, image_side=self.image_side)
+        rows, _ = self._generate_encoded([enc], constrained, max_new_tokens)
+        return self.decode(rows[0]), int(enc["prompt_len"]), len(rows[0])
+
     def _generate_chunk(self, chunk: list[GenerationInput]) -> list[GenerationResult]:
         b = self.bundle
         t0 = time.perf_counter()
         encs = [encode_prompt(b.processor, *build_prompt(inp), image_side=self.image_side)
                 for inp in chunk]
-        batch = collate(encs, self.pad_id, padding_side="left")
-        kw = model_inputs(batch, self.device, model_dtype(b.model))
         want_h = b.pose_head is not None
-        gc = self._generation_config()
-        gc.return_dict_in_generate = True
-        gc.output_hidden_states = want_h
-        extra: dict[str, Any] = {}
-        if self.cfg.decoding == "answer_format":
-            extra["logits_processor"] = LogitsProcessorList(
-                [self._answer_constraint(kw["input_ids"].shape[1], gc.eos_token_id)])
-        with torch.inference_mode():
-            out = b.model.generate(**kw, generation_config=gc, **extra)
-            heads: list[PoseAction | None] = [None] * len(chunk)
-            if want_h:
-                assert b.pose_head is not None
-                h = out.hidden_states[0][-1][:, -1]  # last prompt token of each row
-                pred = b.pose_head(h)
-                heads = [pred.actions(*inp.size)[j] for j, inp in enumerate(chunk)]
-        new = out.sequences[:, kw["input_ids"].shape[1]:]
+        rows, hidden = self._generate_encoded(encs, self.cfg.decoding == "answer_format",
+                                              want_head=want_h)
+        heads: list[PoseAction | None] = [None] * len(chunk)
+        if want_h:
+            assert b.pose_head is not None
+            with torch.inference_mode():
+                pred = b.pose_head(hidden)  # the last prompt token of each row
+            heads = [pred.actions(*inp.size)[j] for j, inp in enumerate(chunk)]
         dt = (time.perf_counter() - t0) / len(chunk)
-        eos = gc.eos_token_id
-        eos_ids = set(eos if isinstance(eos, list) else [eos])
         results = []
         for j, inp in enumerate(chunk):
-            ids = new[j].tolist()
-            n = next((k + 1 for k, t in enumerate(ids) if t in eos_ids), len(ids))
-            text = b.tokenizer.decode(ids[:n], skip_special_tokens=True).strip()
+            text = self.decode(rows[j])
             h_, w_ = inp.size
             res = parse_answer(text, h_, w_, point_scale=self.cfg.point_scale,  # type: ignore[arg-type]
                                pick=self.cfg.pick)  # type: ignore[arg-type]
-            results.append(GenerationResult(text, res, heads[j], n, dt))
+            results.append(GenerationResult(text, res, heads[j], len(rows[j]), dt))
         return results
 
 

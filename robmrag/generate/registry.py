@@ -112,10 +112,14 @@ def _build_mllm(P: Any, spec: Any, dense_encoder: Callable[[], Any]) -> Any:
     from robmrag.generate.config import GeneratorConfig
     from robmrag.generate.mllm import MLLMGenerator, load_mllm
 
+    base = getattr(P, "generator", None) or GeneratorConfig()
+    if base.backend == "openai":  # the model runs behind an OpenAI-compatible server
+        from robmrag.generate.openai_client import OpenAIGenerator
+
+        return OpenAIGenerator(base, fine_tuned=spec.adapter is not None)
     if not spec.checkpoint:
         raise ValueError(f"method {spec.name}: generator {spec.generator!r} needs a checkpoint")
-    gcfg = dataclasses.replace(getattr(P, "generator", None) or GeneratorConfig(),
-                               checkpoint=spec.checkpoint, adapter=spec.adapter)
+    gcfg = dataclasses.replace(base, checkpoint=spec.checkpoint, adapter=spec.adapter)
     bundle = load_mllm(spec.checkpoint, adapter=spec.adapter, device=gcfg.device,
                        dtype=gcfg.dtype, attn_implementation=gcfg.attn_implementation)
     return MLLMGenerator(gcfg, bundle=bundle)
