@@ -205,11 +205,13 @@ def instruction_for(obs: Any, asset: Any, link: str, category: str,
                     rng: np.random.Generator) -> tuple[str, str, str | None]:
     """``(instruction, semantic, position word)`` for pulling ``link``."""
     from robmrag.assets import make_instruction
+    from robmrag.assets.instructions import part_joint_type
     from robmrag.stages.testset import position_word
 
-    semantic = asset.part(link).semantic
+    part = asset.part(link)
     where = position_word(obs, asset, link)
-    return make_instruction(category, semantic, rng, position=where), semantic, where
+    return (make_instruction(category, part.semantic, rng, position=where,
+                             joint_type=part_joint_type(asset, part)), part.semantic, where)
 
 
 def rel_to(path: str | Path, base: str | Path) -> str:

@@ -27,6 +27,7 @@ import pandas as pd
 from PIL import Image
 
 from robmrag.assets import category_names, get_category, load_library, make_instruction
+from robmrag.assets.instructions import part_joint_type
 from robmrag.config import Params
 from robmrag.parallel import TaskFailure, WorkerPool, pool_options
 from robmrag.plotting import save_figure
@@ -160,10 +161,11 @@ def _run_trial(t: Trial) -> dict:
                    tries=acc.tries, family=asset.family)
         if acc.accepted:
             obs = acc.observation
-            semantic = asset.part(acc.episode.target_link).semantic
+            part = asset.part(acc.episode.target_link)
             where = position_word(obs, asset, acc.episode.target_link)
-            text = make_instruction(t.category, semantic, np.random.default_rng([*t.seed, 2]),
-                                    position=where)
+            text = make_instruction(t.category, part.semantic,
+                                    np.random.default_rng([*t.seed, 2]), position=where,
+                                    joint_type=part_joint_type(asset, part))
             episode = dataclasses.replace(acc.episode, instruction=text)
             row["episode"] = episode.to_dict()
             row["rgb"] = obs.rgb
