@@ -16,6 +16,14 @@ least one, for test. How they are told apart is the split (``assets.split``):
   come from it (:func:`standin_families`), never from a family the test set uses.
 - ``fraction``: the released practice, a seeded shuffle of instances whose families are drawn
   independently (train and test instances may share a family).
+- ``released`` (PartNet-Mobility folders only): the ids of the released train / test lists
+  (:mod:`robmrag.assets.released`); a category with no test id there (Toaster) is reported, never
+  silently empty.
+
+A PartNet-Mobility root is scanned folder by folder (:func:`scan_partnet`): every folder is
+loaded or skipped with its reason (no ``meta.json``, a ``model_cat`` that is not one of the 30,
+a category not selected, missing meshes, no movable joint, not in the released split, ...), which
+the assets stage writes as its report.
 
 The same call with the same seed writes the same bytes.
 """
@@ -39,7 +47,81 @@ from robmrag.errors import AssetError, ConfigError
 
 INDEX_FILE = "index.csv"
 COLUMNS = ["category", "instance_id", "split", "path", "source", "n_parts", "semantics", "family"]
-SPLITS = ("disjoint", "fraction")
+SPLITS = ("disjoint", "fraction", "released")
+
+
+def scan_partnet(root: str | Path, categories: list[str] | None = None,
+                 split: str = "disjoint") -> tuple[dict[str, list[AssetInfo]], list[dict],
+                                                   dict[str, str]]:
+    """Every folder of a PartNet-Mobility root, loaded or skipped with its reason.
+
+    Args:
+        root: The folder of ``<id>/`` model folders.
+        categories: The categories wanted (``None``: the 30).
+        split: ``released`` also skips ids that are not in the released lists (and an unseen
+            category's train ids), and returns each kept id's role.
+
+    Returns:
+        ``(loaded per category, one report row per folder, released roles by instance id)``.
+        A report row has ``folder``, ``status`` (``loaded`` / ``skipped``), ``reason``,
+        ``category``, ``instance_id`` and ``notes`` (e.g. no ``semantics.txt``).
+    """
+    from robmrag.assets.loader import load_robot, missing_meshes
+
+    known = {c.name for c in all_categories()}
+    wanted = set(categories or known)
+    found: dict[str, list[AssetInfo]] = {}
+    report: list[dict] = []
+    roles: dict[str, str] = {}
+    unknown: set[str] = set()
+    for folder in sorted(p for p in Path(root).iterdir() if p.is_dir()):
+        row: dict = {"folder": folder.name, "status": "skipped", "reason": None,
+                     "category": None, "instance_id": folder.name, "notes": []}
+        report.append(row)
+        meta = folder / "meta.json"
+        if not meta.is_file():
+            row["reason"] = "no meta.json"
+            continue
+        try:
+            cat = json.loads(meta.read_text()).get("model_cat")
+        except (OSError, ValueError, AttributeError) as e:
+            row["reason"] = f"meta.json unreadable: {e}"
+            continue
+        row["category"] = cat
+        if cat not in known:
+            unknown.add(str(cat))
+            row["reason"] = f"model_cat {cat!r} is not one of the 30 categories"
+            continue
+        if cat not in wanted:
+            row["reason"] = "category not selected (assets.categories)"
+            continue
+        if split == "released":
+            from robmrag.assets.released import released_role
+
+            role, why = released_role(folder.name, cat, get_category(cat).split)
+            if role is None:
+                row["reason"] = f"released split: {why}"
+                continue
+        try:
+            missing = missing_meshes(load_robot(folder), folder)
+            if missing:
+                row["reason"] = (f"missing meshes: {', '.join(missing[:4])}"
+                                 + (f" (+{len(missing) - 4} more)" if len(missing) > 4 else ""))
+                continue
+            info = load_asset(folder)
+        except AssetError as e:
+            row["reason"] = str(e).replace(str(folder), folder.name)
+            continue
+        if not (folder / "semantics.txt").is_file():
+            row["notes"].append("no semantics.txt: every part is labelled 'part'")
+        row.update(status="loaded", instance_id=info.instance_id)
+        found.setdefault(cat, []).append(info)
+        if split == "released":
+            roles[info.instance_id] = role  # type: ignore[assignment]
+    if unknown:
+        warnings.warn(f"assets: {Path(root)}: folders of model_cat {sorted(unknown)} skipped: "
+                      f"not among the 30 categories {sorted(known)}", stacklevel=2)
+    return found, report, roles
 
 
 def instance_seed(seed: int, category_index: int, i: int) -> int:
@@ -134,6 +216,8 @@ def build_library(
     source: str = "procedural",
     partnet_root: str | Path | None = None,
     split: str = "disjoint",
+    write_index: bool = True,
+    report_rows: list[dict] | None = None,
 ) -> pd.DataFrame:
     """Build (or index) the asset library under ``out_dir`` and write ``out_dir/index.csv``.
 
@@ -142,8 +226,15 @@ def build_library(
     and train/test roles by ``split`` (:func:`family_plan`).
     ``source="partnet-mobility"`` scans ``partnet_root`` for folders with ``meta.json`` whose
     ``model_cat`` is one of the 30 categories (``instances_per_category`` then caps the count per
-    category, after sorting by id) and splits them the same way.
+    category, after sorting by id) and splits them the same way, or by the released ids
+    (``split="released"``); every folder's fate goes into ``report_rows`` (:func:`scan_partnet`),
+    and a library lacking wanted categories raises before the index is written
+    (:func:`check_partial`). ``write_index=False`` leaves ``index.csv`` to the caller (who
+    validates first).
     """
+    if split == "released" and source != "partnet-mobility":
+        raise ConfigError("assets.split", "disjoint or fraction for procedural objects (the "
+                          "released split names PartNet-Mobility ids)", got=split)
     if not 0.0 < train_fraction < 1.0:
         raise ConfigError("train_fraction", "a number in (0, 1)", got=train_fraction)
     out = Path(out_dir)
@@ -163,28 +254,39 @@ def build_library(
     elif source == "partnet-mobility":
         if partnet_root is None or not Path(partnet_root).is_dir():
             raise ConfigError("partnet_root", "a folder of PartNet-Mobility assets (<id>/meta.json)", got=partnet_root)
-        found: dict[str, list[AssetInfo]] = {}
-        names = {c.name for c in all_categories()}
-        for meta in sorted(Path(partnet_root).glob("*/meta.json")):
-            try:
-                cat = json.loads(meta.read_text()).get("model_cat")
-            except (OSError, ValueError):
-                continue
-            if cat not in names:
-                continue
-            try:
-                found.setdefault(cat, []).append(load_asset(meta.parent))
-            except AssetError as e:
-                warnings.warn(f"skipping {meta.parent}: {e}", stacklevel=2)
+        wanted = [c for c, n in counts.items() if n > 0]
+        found, report, released = scan_partnet(partnet_root, wanted, split)
+        check_partial(partnet_root, wanted, found)
         for cat in all_categories():
             infos = sorted(found.get(cat.name, []), key=lambda a: (len(a.instance_id), a.instance_id))
             infos = infos[: counts[cat.name]]
-            rows += _rows(infos, cat, train_fraction, seed, out)
+            rows += _rows(infos, cat, train_fraction, seed, out,
+                          {a.instance_id: released[a.instance_id] for a in infos}
+                          if split == "released" else None)
     else:
         raise ConfigError("source", "procedural or partnet-mobility", got=source)
     df = pd.DataFrame(rows, columns=COLUMNS)
-    df.to_csv(out / INDEX_FILE, index=False, lineterminator="\n")
+    if write_index:
+        df.to_csv(out / INDEX_FILE, index=False, lineterminator="\n")
+    if report_rows is not None:
+        report_rows.extend(report)
     return df
+
+
+def check_partial(root: str | Path, wanted: list[str], found: dict[str, list[AssetInfo]]) -> None:
+    """A library that lacks wanted categories is an error that says which it found, which it
+    lacks, and that ``assets.categories`` selects a subset (raised before anything is written).
+    """
+    lacking = [c for c in wanted if not found.get(c)]
+    if not lacking:
+        return
+    have = [c for c in wanted if found.get(c)]
+    hint = (f"set assets.categories in params.yaml to the categories you have, e.g. "
+            f"assets.categories: [{', '.join(have)}]" if have else
+            "no folder loaded: see the reasons of reports/metrics/assets.json's folders")
+    raise AssetError(f"assets: {Path(root)} holds instances of {len(have)} of the "
+                     f"{len(wanted)} wanted categories; found {have}, lacking {lacking}. To use "
+                     f"a partial library, {hint}.")
 
 
 def _rows(infos: list[AssetInfo], cat, train_fraction: float, seed: int, out: Path,

@@ -66,6 +66,12 @@ def _find_mesh(root: Path, filename: str) -> Path | None:
     return None
 
 
+def missing_meshes(robot: Robot, root: Path) -> list[str]:
+    """The mesh files the URDF names (visual or collision) that are not in the folder."""
+    return sorted({s.filename for lk in robot.links for s in lk.shapes
+                   if s.kind == "mesh" and s.filename and _find_mesh(root, s.filename) is None})
+
+
 def closed_bbox(robot: Robot, root: Path) -> tuple[np.ndarray, np.ndarray]:
     """The closed-state (lower limits) axis-aligned box of the object, meshes via trimesh."""
     missing: list[str] = []

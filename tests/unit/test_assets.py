@@ -142,7 +142,8 @@ def test_library_partnet_source(tmp_path):
         (root / f"{100 + i}" / "meta.json").write_text(json.dumps(meta))
     generate_asset("Safe", "x", 9, root / "999")
     (root / "999" / "meta.json").write_text(json.dumps({"model_cat": "Globe"}))
-    df = build_library(tmp_path / "lib", 10, seed=0, source="partnet-mobility", partnet_root=root)
+    df = build_library(tmp_path / "lib", {"Safe": 10, "Oven": 10}, seed=0,
+                       source="partnet-mobility", partnet_root=root)
     assert sorted(df.instance_id) == ["100", "101", "102", "103"]
     assert set(df.source) == {"partnet-mobility"}
     assert (df[df.category == "Oven"].split == "test").all()
