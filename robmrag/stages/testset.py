@@ -262,6 +262,22 @@ def mask_name(episode_id: str) -> str:
 
 
 
+def unopened_instances(done: dict) -> list[dict]:
+    """Test instances whose every trial was rejected (no oracle pull opened their instructed
+    part), with the trial count and the most frequent reason: named in the report, never just
+    missing from the episodes."""
+    by: dict[tuple[str, str], list[dict]] = {}
+    for r in done.values():
+        by.setdefault((r["category"], r["instance_id"]), []).append(r)
+    out = []
+    for (c, i), rs in sorted(by.items()):
+        if not any(r["accepted"] for r in rs):
+            reasons = pd.Series([_rejection(r) for r in rs]).value_counts()
+            out.append({"category": c, "instance_id": i, "trials": len(rs),
+                        "reasons": {str(k): int(v) for k, v in reasons.items()}})
+    return out
+
+
 def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> TestsetResult:
     rows, summary = [], []
     for c in cats:
@@ -300,6 +316,7 @@ def _finish(P: Params, done: dict, cats: list[str], want: int, out: Path) -> Tes
         "accepted_by": _total(summ.accepted_by),
         "rejected_by": _total(summ.rejected_by),
         "per_category": summ.drop(columns=["top_rejection"]).reset_index().to_dict("records"),
+        "instances_no_oracle_opened": unopened_instances(done),
     }, indent=2, sort_keys=True) + "\n")
     fig = render_testset_figure(episodes, out / "images", P.base.reports / FIGURE_PATH)
     return TestsetResult(episodes=episodes, summary=summ, figure_path=fig)

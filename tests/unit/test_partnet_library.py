@@ -119,3 +119,15 @@ def test_the_asset_report_is_json(tmp_path: Path) -> None:
         _, report, _ = scan_partnet(tmp_path, ["Safe", "Microwave"])
     json.dumps(report)  # serialisable as written
     assert {r["status"] for r in report} == {"loaded", "skipped"}
+
+
+def test_instances_no_oracle_opened_are_named() -> None:
+    from robmrag.stages.testset import unopened_instances
+
+    done = {("Safe", 0): {"category": "Safe", "instance_id": "a", "accepted": False,
+                          "rejection": "below_acceptance", "failure": "no_motion"},
+            ("Safe", 1): {"category": "Safe", "instance_id": "a", "accepted": False,
+                          "rejection": "below_acceptance", "failure": "no_motion"},
+            ("Safe", 2): {"category": "Safe", "instance_id": "b", "accepted": True}}
+    (row,) = unopened_instances(done)
+    assert row["instance_id"] == "a" and row["trials"] == 2 and sum(row["reasons"].values()) == 2
