@@ -241,6 +241,7 @@ def build_library(
     out.mkdir(parents=True, exist_ok=True)
     counts = _counts(instances_per_category)
     rows = []
+    report: list[dict] = []  # the folder scan's rows (a PartNet-Mobility root only)
     if source == "procedural":
         for cat in all_categories():
             plan = family_plan(cat.name, counts[cat.name], split, train_fraction, seed)
