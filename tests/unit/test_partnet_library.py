@@ -131,3 +131,9 @@ def test_instances_no_oracle_opened_are_named() -> None:
             ("Safe", 2): {"category": "Safe", "instance_id": "b", "accepted": True}}
     (row,) = unopened_instances(done)
     assert row["instance_id"] == "a" and row["trials"] == 2 and sum(row["reasons"].values()) == 2
+
+
+def test_a_procedural_library_has_no_folder_report(tmp_path: Path) -> None:
+    rows: list[dict] = []
+    df = build_library(tmp_path, {"Safe": 3}, seed=0, write_index=False, report_rows=rows)
+    assert len(df) == 3 and rows == [] and not (tmp_path / INDEX_FILE).exists()
