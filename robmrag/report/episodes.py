@@ -135,12 +135,9 @@ def draw_episode(obs: Any, action: Any, views: dict[str, Any] | None, outcome: A
         final_rgb: The frame after the pull, if rendered.
         delta: The success threshold of the caption.
     """
+    from robmrag.evaluate.cases import _pose as pose  # one JSON form of a pose
+
     views = views or {}
-
-    def pose(p: Any) -> Any:
-        return None if p is None else [list(map(float, p[0])), p[1] and list(map(float, p[1])),
-                                       p[2] and list(map(float, p[2]))]
-
     pred = None if action is None else pose((action.contact_px, action.up_cam,
                                               action.forward_cam))
     instruction = getattr(episode, "instruction", "")
