@@ -67,14 +67,12 @@ stages:
       - robmrag/errors.py
       - robmrag/stages/__init__.py
       - ${base.data_dir}/assets
-      - ${base.data_dir}/testset
       - robmrag/kb
       - robmrag/stages/kb.py
       - robmrag/stages/testset.py
       - robmrag/sim
       - robmrag/assets
       - robmrag/encoders
-      - robmrag/retrieval
       - robmrag/parallel.py
       - robmrag/runlog.py
       - robmrag/progress.py
@@ -89,15 +87,44 @@ stages:
       - rollout
       - encoders
       - kb
-      - retrieval
     outs:
       - ${base.data_dir}/kb:
           persist: true
       - ${base.reports_dir}/figures/kb_browser.png:
           cache: false
-      - ${base.reports_dir}/figures/split.png:
-          cache: false
       - ${base.reports_dir}/metrics/kb.json:
+          cache: false
+
+  split:
+    cmd: python -m robmrag.nb split
+    deps:
+      - notebooks/32_split.py
+      - robmrag/errors.py
+      - robmrag/stages/__init__.py
+      - ${base.data_dir}/assets
+      - ${base.data_dir}/testset
+      - ${base.data_dir}/kb
+      - robmrag/stages/split.py
+      - robmrag/stages/testset.py
+      - robmrag/kb
+      - robmrag/assets
+      - robmrag/encoders
+      - robmrag/retrieval
+      - robmrag/sim
+      - robmrag/parallel.py
+      - robmrag/runlog.py
+      - robmrag/progress.py
+      - robmrag/plotting.py
+      - robmrag/config.py
+    params:
+      - base
+      - assets
+      - encoders
+      - kb
+      - retrieval
+      - testset
+    outs:
+      - ${base.reports_dir}/figures/split.png:
           cache: false
       - ${base.reports_dir}/metrics/split.json:
           cache: false

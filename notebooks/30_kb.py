@@ -17,9 +17,8 @@
 # Internet sources are, unless real cases are imported (`kb.external_dir`), embedded STAND-INS:
 # 2D-only records of new instances in another style, with an arrow sketch on the contact frame.
 # The encoder features retrieval needs are stored; a leakage check (no test instance, by key or by
-# content), a split report (each test instance's nearest KB instance by shape parameters and by the
-# retrieval's own IMD) and a twin check (no test instance closer to a KB instance than
-# `kb.twin_threshold`) end the stage.
+# content) and a twin check (no test instance closer to a KB instance than `kb.twin_threshold` by
+# shape parameters) end the stage. The split report is the next stage's (`32_split`).
 
 # %% tags=["parameters"]
 base: dict = {}  # help: params.yaml 'base' section (injected by robmrag.nb)
@@ -30,7 +29,6 @@ episodes: dict = {}  # help: params.yaml 'episodes' section
 rollout: dict = {}  # help: params.yaml 'rollout' section
 encoders: dict = {}  # help: params.yaml 'encoders' section
 kb: dict = {}  # help: params.yaml 'kb' section
-retrieval: dict = {}  # help: params.yaml 'retrieval' section (the split report's retrieval)
 params_file: str = "params.yaml"  # help: the file the sections came from
 
 # %%
@@ -40,7 +38,7 @@ from robmrag import config
 from robmrag.stages import run_kb
 
 P = config.from_sections(base=base, assets=assets, scene=scene, camera=camera, episodes=episodes,
-                         rollout=rollout, encoders=encoders, kb=kb, retrieval=retrieval)
+                         rollout=rollout, encoders=encoders, kb=kb)
 result = run_kb(P)
 result.kb
 
@@ -61,15 +59,3 @@ result.summary
 
 # %%
 display(Image(filename=str(result.figure_path)))
-
-# %% [markdown]
-# ## Split report: each test instance's distance to the KB (parameters and retrieval IMD)
-
-# %%
-import pandas as pd  # noqa: E402
-
-split = pd.read_json(P.base.reports / "metrics/split.json", typ="series")
-pd.DataFrame(split["per_category"]).set_index("category")
-
-# %%
-display(Image(filename=str(P.base.reports / "figures/split.png")))

@@ -222,7 +222,8 @@ SIM_SECTIONS = ["scene", "camera", "episodes", "rollout"]
 STAGE_SECTIONS: dict[str, list[str]] = {
     "assets": ["base", "assets", *SIM_SECTIONS],
     "testset": ["base", "assets", *SIM_SECTIONS, "testset"],
-    "kb": ["base", "assets", *SIM_SECTIONS, "encoders", "kb", "retrieval"],
+    "kb": ["base", "assets", *SIM_SECTIONS, "encoders", "kb"],
+    "split": ["base", "assets", "encoders", "kb", "retrieval", "testset"],
     "pretrain": ["base", "generator", "pretrain"],
     "finetune": ["base", "retrieval", "generator", "finetune"],
     "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",

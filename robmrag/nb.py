@@ -77,7 +77,10 @@ def run_stage(
 ) -> Path:
     """Execute the notebook of ``stage`` with its ``params.yaml`` sections; return the output path.
 
-    With ``html``, the executed notebook is also rendered there (:func:`export_html`).
+    With ``log_output``, the cells' own stdout and stderr stream to this process's (the stages'
+    progress lines and warnings); papermill's cell markers and the cells' displayed values (tables,
+    figures) stay in the executed notebook only. With ``html``, the executed notebook is also
+    rendered there (:func:`export_html`).
     """
     import jupytext
     import papermill
@@ -110,10 +113,11 @@ def run_stage(
             str(out),
             parameters=parameters,
             kernel_name=KERNEL_NAME,
-            log_output=log_output,
+            log_output=False,
             progress_bar=False,
             cwd=str(Path.cwd()),
-            stdout_file=sys.stdout if not log_output else None,
+            stdout_file=sys.stdout if log_output else None,
+            stderr_file=sys.stderr if log_output else None,
             kernel_manager_class=ipc_kernel_manager(),
         )
     finally:
@@ -184,15 +188,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--html", type=Path, default=None, metavar="PATH",
                     help="also render the executed notebook to this HTML file")
     args = ap.parse_args(argv)
-    if not args.quiet:  # papermill streams cell output through its logger at INFO
-        import logging
+    import logging
 
-        handler = logging.StreamHandler(sys.stdout)
-        handler.setFormatter(logging.Formatter("%(message)s"))
-        pm_log = logging.getLogger("papermill")
-        pm_log.addHandler(handler)
-        pm_log.setLevel(logging.INFO)
-        pm_log.propagate = False
+    # papermill's own warnings and errors; its INFO lines (cell markers) are noise in a stage
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     out = run_stage(args.stage, args.params, _parse_item(args.item) or None, args.out_dir,
                     log_output=not args.quiet, html=args.html)
     print(f"robmrag.nb: wrote {out}" + (f" and {args.html}" if args.html else ""))

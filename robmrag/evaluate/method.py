@@ -98,17 +98,15 @@ class RobMRAGMethod:
     """
 
     def __init__(self, P: Any, spec: MethodSpec, kb: Any = None) -> None:
-        import dataclasses
 
         import robmrag.kb
-        from robmrag.retrieval import Retriever
+        from robmrag.retrieval import method_retriever
 
         self.P, self.spec = P, spec
         from robmrag.config import kb_dir
 
         self.kb = kb if kb is not None else robmrag.kb.load(kb_dir(P))
-        rcfg = dataclasses.replace(P.retrieval, **spec.retrieval) if spec.retrieval else P.retrieval
-        self.retriever = Retriever(self.kb, P.encoders, rcfg)
+        self.retriever = method_retriever(P, spec, self.kb)
         self.k = P.refine.k if spec.refine_k is None else spec.refine_k
         self.offsets = P.refine.active_offsets(self.k) if self.k <= len(P.refine.offsets) else None
         if self.offsets is None:

@@ -159,15 +159,12 @@ class RAMStyle(_Base):
 
     def __init__(self, P: Any, spec: Any) -> None:
         super().__init__(P, spec, "ram")
-        import dataclasses
 
         from robmrag.generate.transfer import TransferGenerator
-        from robmrag.retrieval import Retriever
+        from robmrag.retrieval import method_retriever
 
         self.kb = _kb(P)
-        rcfg = dataclasses.replace(P.retrieval, **spec.retrieval) if spec.retrieval else \
-            P.retrieval
-        self.retriever = Retriever(self.kb, P.encoders, rcfg)
+        self.retriever = method_retriever(P, spec, self.kb)
         dense = self.retriever.encoders.get("dense")
         if dense is None:
             from robmrag.encoders import build_from_config

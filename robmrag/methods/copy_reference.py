@@ -8,7 +8,6 @@ against ``random_reference`` what retrieval adds to copying.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 from robmrag.methods.baselines import _Base, _kb
@@ -21,12 +20,10 @@ class CopyReference(_Base):
 
     def __init__(self, P: Any, spec: Any) -> None:
         super().__init__(P, spec, "copy_reference")
-        from robmrag.retrieval import Retriever
+        from robmrag.retrieval import method_retriever
 
         self.kb = _kb(P)
-        rcfg = dataclasses.replace(P.retrieval, **spec.retrieval) if spec.retrieval else \
-            P.retrieval
-        self.retriever = Retriever(self.kb, P.encoders, rcfg)
+        self.retriever = method_retriever(P, spec, self.kb)
 
     def backends(self) -> dict[str, str]:
         out = {f"encoder_{k}": e.describe() for k, e in self.retriever.encoders.items()}

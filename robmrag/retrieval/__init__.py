@@ -16,7 +16,7 @@ input (the released code passes it; here it is used only by the after-the-fact a
 :func:`robmrag.retrieval.figures.retrieval_stats`).
 """
 
-from robmrag.retrieval.cascade import Query, Retriever, group_key
+from robmrag.retrieval.cascade import Query, Retriever, group_key, method_retriever
 from robmrag.retrieval.config import RetrievalConfig
 from robmrag.retrieval.imd import instance_matching_distance, masked_cells
 from robmrag.retrieval.trace import (
@@ -38,6 +38,7 @@ __all__ = [
     "RetrievalResult",
     "RetrievalTrace",
     "Retriever",
+    "method_retriever",
     "group_key",
     "instance_matching_distance",
     "masked_cells",

@@ -547,3 +547,14 @@ class Retriever:
         if img_cos is not None:
             scores["image_cosine"] = float(img_cos[best])
         return finish(ref_row, needs, ranked, scores)
+
+
+def method_retriever(P: Any, spec: Any, kb: Any) -> Retriever:
+    """The retriever of one method: the ``retrieval`` section of ``P`` with the overrides of
+    ``spec.retrieval`` (an ablation item's, e.g. ``{"top_n": 3}``), over ``kb`` with the
+    ``encoders`` section's query encoders. Every method that retrieves builds it here."""
+    import dataclasses
+
+    overrides = getattr(spec, "retrieval", None) or {}
+    cfg = dataclasses.replace(P.retrieval, **overrides) if overrides else P.retrieval
+    return Retriever(kb, P.encoders, cfg)

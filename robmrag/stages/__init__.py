@@ -29,6 +29,13 @@ def run_kb(P: Any) -> Any:
     return f(P)
 
 
+def run_split(P: Any) -> Any:
+    """The ``split`` stage; see :func:`robmrag.stages.split.run_split`."""
+    from robmrag.stages.split import run_split as f
+
+    return f(P)
+
+
 def run_pretrain(P: Any) -> Any:
     """The ``pretrain`` stage; see :func:`robmrag.stages.pretrain.run_pretrain`."""
     from robmrag.stages.pretrain import run_pretrain as f

@@ -14,7 +14,10 @@ rounds on long-lived workers (one renderer each) and every trial is appended to
 is the same whatever the worker count and a killed run resumes. Real external cases
 (``kb.external_dir``) are imported after. Then ``index.parquet`` is validated and written, the
 encoder features are computed (unless up to date), the leakage check runs (a test instance in
-the KB fails the stage), and ``reports/metrics/kb.json`` and the KB browser figure are written.
+the KB fails the stage), so does the twin check by shape parameters
+(:func:`robmrag.kb.split_report.assert_no_twins`), and ``reports/metrics/kb.json`` and the KB
+browser figure are written. The split report with the retrieval's IMD is the ``split`` stage's
+(:mod:`robmrag.stages.split`), so that the retrieval's settings never re-run the KB.
 """
 
 from __future__ import annotations
@@ -37,8 +40,6 @@ from robmrag.runlog import json_default
 
 FIGURE_PATH = Path("figures/kb_browser.png")
 METRICS_PATH = Path("metrics/kb.json")
-SPLIT_PATH = Path("metrics/split.json")
-SPLIT_FIGURE_PATH = Path("figures/split.png")
 LOG_FILE = "trials.jsonl"
 _SOURCE_TAG = {"sim": 30, "robotic-standin": 31, "internet-standin": 32}
 
@@ -341,50 +342,21 @@ def _finish(P: Params, out: Path, index: pd.DataFrame, lib_root: Path, lib_hash:
     out_file.parent.mkdir(parents=True, exist_ok=True)
     out_file.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=json_default)
                             + "\n")
-    split = write_split_report(P, kb, index, lib_root)
     if not leak.ok:
         lines = "\n  ".join(leak.offenders[:20])
         raise LeakageError(f"kb: LEAKAGE: {len(leak.offenders)} problem(s); the KB must hold no "
                            f"test instance:\n  {lines}")
     print(f"kb: leakage check passed ({leak.n_records} records, {leak.n_hashed} asset contents "
           f"compared with {leak.n_test_instances} test instances)")
-    from robmrag.kb.split_report import assert_no_twins
+    from robmrag.kb.split_report import assert_no_twins, split_report
 
-    assert_no_twins(split)
+    # by shape parameters only (the split stage adds the retrieval's IMD to its report)
+    assert_no_twins(split_report(index, lib_root, kb.df, P.kb.twin_threshold, None))
     print(f"kb: twin check passed (no test instance has a KB instance closer than "
-          f"{P.kb.twin_threshold} by shape parameters; split report in "
-          f"{P.base.reports / SPLIT_PATH})")
+          f"{P.kb.twin_threshold} by shape parameters; the split stage writes the report)")
     fig = render_kb_browser(kb, P.base.reports / FIGURE_PATH, P.kb.browser_per_source)
     return KBResult(kb=kb, summary=summ.set_index(["source", "category"]), metrics=metrics,
                     figure_path=fig)
-
-
-def write_split_report(P: Params, kb: Any, index: pd.DataFrame, lib_root: Path) -> Any:
-    """The split report (:mod:`robmrag.kb.split_report`): ``reports/metrics/split.json`` and its
-    figure; the retrieval runs on every test episode of ``data/testset`` when it is there."""
-    from robmrag.kb.split_report import render_split_figure, retrieve_test_episodes, split_report
-
-    retrieval = None
-    from robmrag.config import testset_dir
-
-    eps_path = testset_dir(P) / "episodes.jsonl"
-    if eps_path.is_file() and len(kb.df):
-        from robmrag.retrieval import Retriever
-
-        episodes = [json.loads(x) for x in eps_path.read_text().splitlines()]
-        t0 = time.perf_counter()
-        retrieval = retrieve_test_episodes(Retriever(kb, P.encoders, P.retrieval), episodes,
-                                           eps_path.parent / "images", kb.df)
-        print(f"kb: split report: retrieval on {sum(map(len, retrieval.values()))} test "
-              f"episodes in {time.perf_counter() - t0:.1f} s")
-    rep = split_report(index, lib_root, kb.df, P.kb.twin_threshold, retrieval)
-    out_file = P.base.reports / SPLIT_PATH
-    out_file.parent.mkdir(parents=True, exist_ok=True)
-    out_file.write_text(json.dumps({"profile": P.base.profile, "split": P.assets.split,
-                                      **rep.as_dict()}, indent=2, sort_keys=True) + "\n")
-    if len(rep.categories):
-        render_split_figure(rep, P.base.reports / SPLIT_FIGURE_PATH, P.retrieval.tau_imd)
-    return rep
 
 
 def _known(c: str) -> bool:

@@ -153,6 +153,34 @@ def test_stage_fails_loudly_on_a_planted_test_instance(built, tmp_path: Path) ->
         os.chdir(cwd)
 
 
+def test_split_stage_reports_and_fails_on_a_twin_threshold(built, tmp_path: Path) -> None:
+    """The split stage on the tiny KB (no test set here: parameter distances only) writes its
+    report with every test instance; a twin threshold just above the smallest distance fails it."""
+    import dataclasses
+
+    from robmrag.kb.leakage import LeakageError
+    from robmrag.stages.split import run_split
+
+    proj, P, _ = built
+    copy = tmp_path / "proj"
+    shutil.copytree(proj, copy)
+    cwd = os.getcwd()
+    os.chdir(copy)
+    try:
+        res = run_split(P)
+        rep = json.loads(res.metrics_path.read_text())
+        lib = pd.read_csv("data/assets/index.csv", dtype=str)
+        assert rep["ok"] and rep["n_test_instances"] == int((lib.split == "test").sum())
+        near = [r["param_distance"] for r in rep["instances"] if r["param_distance"] is not None]
+        assert near and all(d >= P.kb.twin_threshold for d in near)
+        strict = dataclasses.replace(P, kb=dataclasses.replace(P.kb, twin_threshold=min(near) + 1e-6))
+        with pytest.raises(LeakageError):
+            run_split(strict)
+        assert json.loads(res.metrics_path.read_text())["ok"] is False  # written before failing
+    finally:
+        os.chdir(cwd)
+
+
 def _episodes(proj: Path, n: int = 2) -> list[dict]:
     from robmrag.assets import iter_assets, load_library
     from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig
