@@ -73,6 +73,10 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
     dvc = [str(Path(sys.executable).parent / "dvc")]
     run = subprocess.run([*dvc, "repro"], cwd=repo, env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-4000:]
+    # quiet stages: the cells' progress lines, no kernel transport warning, no cell markers
+    printed = run.stdout + run.stderr
+    assert "running over TCP" not in printed and "Executing Cell" not in printed, printed[-3000:]
+    assert "testset trials" in printed and "split: twin check passed" in printed, printed[-3000:]
 
     assert (repo / "data/assets/index.csv").exists()
     assert (repo / "reports/figures/assets_gallery.png").stat().st_size > 10_000
