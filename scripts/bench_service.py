@@ -1,0 +1,108 @@
+"""The inference service against the in-worker path: query-encoder throughput on this machine.
+
+``--workers`` worker processes each encode ``--queries`` single observations (image and dense
+features, what one retrieval query needs), either with their own encoders (the in-worker path:
+one copy of the models per worker) or through one :class:`robmrag.serve.inference.InferenceService`
+that batches their concurrent requests. Writes the wall times, queries/s, the per-part batch
+sizes and call times the service reached, and the machine.
+
+    python scripts/bench_service.py reports/metrics/bench_service_cpu.json --workers 2 --queries 24
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _images(n: int, seed: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 255, (336, 336, 3), dtype=np.uint8) for _ in range(n)]
+
+
+def _in_worker(args: tuple) -> float:
+    encoders, n, seed, threads = args
+    import torch
+
+    from robmrag.serve.inference import encoder_parts
+
+    torch.set_num_threads(threads)
+    parts = encoder_parts({k: encoders[k] for k in ("image", "dense")})
+    images = _images(n, seed)
+    t0 = time.perf_counter()
+    for im in images:
+        parts["image"]([im])
+        parts["dense"]([im])
+    return time.perf_counter() - t0
+
+
+def _through_service(args: tuple) -> float:
+    client, n, seed = args
+    images = _images(n, seed)
+    t0 = time.perf_counter()
+    for im in images:
+        client.call("image", [im])
+        client.call("dense", [im])
+    return time.perf_counter() - t0
+
+
+def _service_parts(encoders: dict, threads: int) -> dict:
+    import torch
+
+    from robmrag.serve.inference import encoder_parts
+
+    torch.set_num_threads(threads)
+    return encoder_parts({k: encoders[k] for k in ("image", "dense")})
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--queries", type=int, default=24, help="per worker")
+    ap.add_argument("--max-batch", type=int, default=8)
+    ap.add_argument("--max-wait-ms", type=float, default=5.0)
+    args = ap.parse_args(argv)
+    from robmrag.config import load_params
+    from robmrag.serve.inference import InferenceService
+
+    _, P = load_params(args.params)
+    enc = P.encoders.as_dict()
+    cores = os.cpu_count() or 1
+    ctx = mp.get_context("spawn")
+    res: dict = {"what": "image + dense query features of single observations, per worker",
+                 "workers": args.workers, "queries_per_worker": args.queries,
+                 "machine": platform.machine(), "cpu_count": cores,
+                 "encoders": {k: enc[k] for k in ("image", "dense")}}
+    threads = max(1, cores // args.workers)
+    with ctx.Pool(args.workers) as pool:
+        walls = pool.map(_in_worker, [(enc, args.queries, s, threads)
+                                      for s in range(args.workers)])
+    res["in_worker"] = {"torch_threads_per_worker": threads, "wall_s_max": round(max(walls), 3),
+                        "queries_per_s": round(args.workers * args.queries / max(walls), 2)}
+    with InferenceService(_service_parts, (enc, cores), max_batch=args.max_batch,
+                          max_wait_s=args.max_wait_ms / 1e3) as svc:
+        client = svc.client()
+        client.call("image", _images(1, 99))  # warm-up
+        client.call("dense", _images(1, 99))
+        with ctx.Pool(args.workers) as pool:
+            walls = pool.map(_through_service, [(client, args.queries, s)
+                                                for s in range(args.workers)])
+        res["service"] = {"torch_threads": cores, "wall_s_max": round(max(walls), 3),
+                          "queries_per_s": round(args.workers * args.queries / max(walls), 2),
+                          "parts": svc.stats()}
+    print(json.dumps(res, indent=1))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
