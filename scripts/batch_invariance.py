@@ -31,8 +31,8 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     from robmrag.config import load_params
-    from robmrag.encoders import build_from_config
     from robmrag.serve.batching import batch_invariant
+    from robmrag.serve.inference import encoder_parts
 
     torch.set_num_threads(1)
     _, P = load_params(args.params)
@@ -41,19 +41,16 @@ def main(argv: list[str] | None = None) -> None:
     res: dict = {"what": "encoder rows alone vs in batches, bit for bit", "batch": args.batch,
                  "torch": torch.__version__, "machine": platform.machine(),
                  "processor": platform.processor() or "unknown", "encoders": {}}
-    for kind, cfg in P.encoders.as_dict().items():
-        enc = build_from_config(kind, cfg)
-        method = "features" if hasattr(enc, "features") and not hasattr(enc, "encode") else \
-            "encode"
+    encoders = P.encoders.as_dict()
+    for kind, fn in encoder_parts(encoders).items():  # the service's own rule per encoder
         items = INSTRUCTIONS if kind == "text" else images
-        fn = getattr(enc, method)
         alone = np.stack([np.asarray(fn([x])[0], dtype=np.float64) for x in items])
         together = np.concatenate([np.asarray(fn(list(items[i:i + args.batch])),
                                               dtype=np.float64)
                                    for i in range(0, len(items), args.batch)])
         res["encoders"][kind] = {
-            "describe": enc.describe(), "method": method, "inputs": len(items),
-            "invariant": batch_invariant(lambda xs, f=fn: list(f(xs)), items, args.batch),
+            "encoder": encoders[kind], "inputs": len(items),
+            "invariant": batch_invariant(fn, items, args.batch),
             "max_abs_diff": float(np.abs(alone - together).max())}
         print(kind, res["encoders"][kind], flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
