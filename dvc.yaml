@@ -214,6 +214,7 @@ stages:
         - robmrag/errors.py
         - robmrag/kb
         - robmrag/methods
+        - robmrag/serve
         - robmrag/progress.py
         - robmrag/report/__init__.py
         - robmrag/report/rows.py
@@ -243,6 +244,7 @@ stages:
         - refine
         - generator
         - evaluate
+        - serve
       outs:
         - ${base.data_dir}/evaluate/${key}:
             persist: true
@@ -310,6 +312,7 @@ stages:
         - ${base.data_dir}/testset
         - ${base.data_dir}/kb
         - robmrag/methods
+        - robmrag/serve
         - robmrag/evaluate
         - robmrag/stages/baseline.py
         - robmrag/stages/ablate.py
@@ -337,6 +340,7 @@ stages:
         - refine
         - generator
         - baselines
+        - serve
       outs:
         - ${base.data_dir}/baselines/${item}:
             persist: true
@@ -358,6 +362,7 @@ stages:
         - robmrag/errors.py
         - robmrag/kb
         - robmrag/methods
+        - robmrag/serve
         - robmrag/progress.py
         - robmrag/report/__init__.py
         - robmrag/report/rows.py
@@ -395,6 +400,7 @@ stages:
         - evaluate
         - baselines
         - ablate
+        - serve
       outs:
         - ${base.data_dir}/ablate/${item}:
             persist: true

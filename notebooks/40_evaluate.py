@@ -28,6 +28,7 @@ retrieval: dict = {}  # help: params.yaml 'retrieval' section
 refine: dict = {}  # help: params.yaml 'refine' section
 generator: dict = {}  # help: params.yaml 'generator' section
 evaluate: dict = {}  # help: params.yaml 'evaluate' section
+serve: dict = {}  # help: params.yaml 'serve' section (where the method's neural parts run)
 item: dict = {"setting": "zero_shot"}  # help: the foreach item: {setting: zero_shot|all|local}
 params_file: str = "params.yaml"  # help: the file the sections came from
 
@@ -37,7 +38,7 @@ from robmrag.stages import run_evaluate
 
 P = config.from_sections(base=base, scene=scene, camera=camera, episodes=episodes,
                          rollout=rollout, encoders=encoders, retrieval=retrieval, refine=refine,
-                         generator=generator, evaluate=evaluate)
+                         generator=generator, evaluate=evaluate, serve=serve)
 result = run_evaluate(P, item["setting"])
 
 # %% [markdown]

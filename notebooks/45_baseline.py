@@ -28,6 +28,7 @@ retrieval: dict = {}  # help: params.yaml 'retrieval' section
 refine: dict = {}  # help: params.yaml 'refine' section
 generator: dict = {}  # help: params.yaml 'generator' section
 baselines: dict = {}  # help: params.yaml 'baselines' section
+serve: dict = {}  # help: params.yaml 'serve' section (where the method's neural parts run)
 item: dict = {"name": "random_pixel"}  # help: the foreach item: {name: <method>}
 params_file: str = "params.yaml"  # help: the file the sections came from
 
@@ -37,7 +38,7 @@ from robmrag.stages import run_baseline
 
 P = config.from_sections(base=base, scene=scene, camera=camera, episodes=episodes,
                          rollout=rollout, encoders=encoders, retrieval=retrieval, refine=refine,
-                         generator=generator, baselines=baselines)
+                         generator=generator, baselines=baselines, serve=serve)
 result = run_baseline(P, item["name"])
 
 # %% [markdown]

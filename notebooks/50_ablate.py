@@ -32,6 +32,7 @@ generator: dict = {}  # help: params.yaml 'generator' section
 evaluate: dict = {}  # help: params.yaml 'evaluate' section
 baselines: dict = {}  # help: params.yaml 'baselines' section (rows it may reuse)
 ablate: dict = {}  # help: params.yaml 'ablate' section
+serve: dict = {}  # help: params.yaml 'serve' section (where the method's neural parts run)
 item: dict = {"name": "components-full"}  # help: the foreach item: {name: <group>-<value>}
 params_file: str = "params.yaml"  # help: the file the sections came from
 
@@ -42,7 +43,7 @@ from robmrag.stages import run_ablate
 P = config.from_sections(base=base, scene=scene, camera=camera, episodes=episodes,
                          rollout=rollout, encoders=encoders, retrieval=retrieval, refine=refine,
                          generator=generator, evaluate=evaluate, baselines=baselines,
-                         ablate=ablate)
+                         ablate=ablate, serve=serve)
 result = run_ablate(P, item["name"])
 
 # %% [markdown]

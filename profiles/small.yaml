@@ -269,3 +269,8 @@ ablate:
 
 # The paper's tables and figures from the rows of evaluate and ablate (robmrag/report/config.py).
 report: {delta: 0.01, denominator: strict, n_boot: 1000, paper_results: robmrag/data/paper_results.yaml}
+
+# Where the evaluations run a method's neural parts (robmrag/serve): in_worker (each simulation
+# worker its own; fastest on CPU) or service (one per machine, batching the workers' requests: a
+# spawned process, or a Ray actor holding `gpus` GPUs under base.backend ray). Same rows either way.
+serve: {mode: in_worker, max_batch: 16, max_wait_ms: 5.0, gpus: auto, threads: null}

@@ -192,6 +192,7 @@ def _section_types() -> dict[str, type]:
     from robmrag.refine.config import RefineConfig
     from robmrag.report.config import ReportConfig
     from robmrag.retrieval.config import RetrievalConfig
+    from robmrag.serve.config import ServeConfig
     from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig, RolloutConfig, SceneConfig
 
     return {
@@ -213,6 +214,7 @@ def _section_types() -> dict[str, type]:
         "baselines": BaselinesConfig,
         "ablate": AblateConfig,
         "report": ReportConfig,
+        "serve": ServeConfig,
     }
 
 
@@ -227,12 +229,12 @@ STAGE_SECTIONS: dict[str, list[str]] = {
     "pretrain": ["base", "generator", "pretrain"],
     "finetune": ["base", "retrieval", "generator", "finetune"],
     "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
-                 "evaluate"],
+                 "evaluate", "serve"],
     "learn": ["base", *SIM_SECTIONS, "baselines"],
     "baseline": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
-                 "baselines"],
+                 "baselines", "serve"],
     "ablate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
-               "evaluate", "baselines", "ablate"],
+               "evaluate", "baselines", "ablate", "serve"],
     "report": ["base", "ablate", "baselines", "report"],
 }
 
@@ -259,6 +261,7 @@ class Params:
     baselines: Any
     ablate: Any
     report: Any
+    serve: Any
 
 
 def _coerce(value: Any, tp: Any, key: str, file: str | None) -> Any:

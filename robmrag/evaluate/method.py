@@ -22,6 +22,7 @@ the arrow), up = -pull, forward orthogonal to up in the image plane.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -88,6 +89,94 @@ def _foreground(img: np.ndarray, level: int = 245) -> np.ndarray:
     return np.any(img < level, axis=-1)
 
 
+def imd_scorer(dense: Any, feature_size: int, query_cells: Any
+               ) -> Callable[[np.ndarray, Any], float]:
+    """``imd(candidate_image, _target)``: the instance-matching distance of a rendered
+    candidate to the query's masked dense cells (the IMD_k of refinement), its foreground the
+    non-white pixels."""
+    from robmrag.encoders import mask_to_grid
+    from robmrag.retrieval.imd import instance_matching_distance, masked_cells
+
+    def imd(img: np.ndarray, _target: Any) -> float:
+        from PIL import Image
+
+        sq = img if img.shape[:2] == (feature_size, feature_size) else np.asarray(
+            Image.fromarray(img).resize((feature_size, feature_size), Image.BILINEAR))
+        feats = dense.features([sq])[0]
+        fg = _foreground(sq)
+        grid = mask_to_grid(fg, tuple(feats.shape[1:])) if fg.any() else None
+        return float(instance_matching_distance(query_cells, masked_cells(feats, grid)))
+
+    return imd
+
+
+def refine_view(P: Any, view: RefView, contact_px: tuple[float, float], up: np.ndarray,
+                fwd: np.ndarray, query_cells: Any, offsets: Sequence[tuple[float, float]],
+                dense: Any, feature_size: int, lifter: Any) -> Any:
+    """Refine one reference view against the query (:func:`robmrag.refine.align.refine_reference`
+    with the ``refine`` section's settings): the one rule for the in-worker and the served
+    refinement."""
+    from robmrag.refine.align import refine_reference
+
+    centre = np.zeros(3) if P.refine.centre == "origin" else None
+    return refine_reference(view, contact_px, up, fwd, None,
+                            imd_scorer(dense, feature_size, query_cells), offsets,
+                            centre=centre, backend=P.refine.backend, reconstructor=lifter)
+
+
+def robmrag_parts(P: Any, spec: MethodSpec) -> dict[str, Any]:
+    """RobMRAG's neural parts for an inference service (built in the service process): the
+    query encoders (``text``, ``image``, ``dense``), the refinement (``refine``: an item is the
+    keyword arguments of :func:`refine_view` but ``P``, ``dense`` and ``lifter``) and, for an MLLM
+    generator run in-process, the generator (``generate``: an item is a
+    :class:`robmrag.generate.prompt.GenerationInput`, a batch one left-padded generation)."""
+    from robmrag.generate.registry import build_pose_generator, pose_generator
+    from robmrag.refine.gaussians import RGBDLifter
+    from robmrag.serve.inference import Part, encoder_parts
+
+    parts = encoder_parts(P.encoders.as_dict())
+    dense = parts["dense"]
+
+    class _Dense:  # the part as an encoder for the IMD of refinement
+        features = staticmethod(dense.fn)
+
+    lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
+
+    def refine(items: list[dict]) -> list[Any]:
+        return [refine_view(P, dense=_Dense, lifter=lifter, **it) for it in items]
+
+    from robmrag.refine.render import resolve_backend
+
+    parts["refine"] = Part(refine, f"RGB-D Gaussian lifting + gsplat ({resolve_backend(P.refine.backend)})"
+                           " + dense IMD", str(resolve_backend(P.refine.backend)))
+    kind = pose_generator(spec.generator).kind
+    if kind != "transfer" and getattr(P.generator, "backend", None) != "openai":
+        gen = build_pose_generator(P, spec, lambda: _Dense)
+        parts["generate"] = Part(gen.generate_batch, _generator_description(gen, spec),
+                                 str(getattr(gen, "device", "cpu")))
+    return parts
+
+
+def _generator_description(gen: Any, spec: MethodSpec) -> str:
+    return (gen.describe() if hasattr(gen, "describe")
+            else f"MLLM {spec.checkpoint}" + (f" + LoRA {spec.adapter}" if spec.adapter else "")
+            + f", {gen.cfg.decoding} decoding")
+
+
+class RemoteGenerator:
+    """A pose generator served by an inference service (its ``generate`` part)."""
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+
+    def generate(self, inp: Any) -> Any:
+        return self.client.call("generate", [inp])[0]
+
+    def describe(self) -> str:
+        return (self.client.info().get("generate", {}).get("describe", "")
+                + " (served by the inference service)")
+
+
 class RobMRAGMethod:
     """Retrieval -> refinement -> generation, built once per worker process.
 
@@ -95,18 +184,28 @@ class RobMRAGMethod:
         P: The validated :class:`robmrag.config.Params`.
         spec: What to run.
         kb: A loaded :class:`robmrag.kb.KnowledgeBase` (default ``<data_dir>/kb``).
+        service: A client of an inference service holding :func:`robmrag_parts`: the encoders,
+            the refinement and an in-process MLLM generator are called there; the retrieval
+            (over the KB's stored features), the transfer generator's matching and the pose
+            drawing stay here.
     """
 
-    def __init__(self, P: Any, spec: MethodSpec, kb: Any = None) -> None:
+    def __init__(self, P: Any, spec: MethodSpec, kb: Any = None, service: Any = None) -> None:
 
         import robmrag.kb
         from robmrag.retrieval import method_retriever
 
-        self.P, self.spec = P, spec
+        self.P, self.spec, self.service = P, spec, service
         from robmrag.config import kb_dir
 
         self.kb = kb if kb is not None else robmrag.kb.load(kb_dir(P))
-        self.retriever = method_retriever(P, spec, self.kb)
+        encoders = None
+        if service is not None:
+            from robmrag.serve.inference import RemoteEncoder
+
+            encoders = {k: RemoteEncoder(service, k, "features" if k == "dense" else "encode")
+                        for k in ("text", "image", "dense")}
+        self.retriever = method_retriever(P, spec, self.kb, encoders=encoders)
         self.k = P.refine.k if spec.refine_k is None else spec.refine_k
         self.offsets = P.refine.active_offsets(self.k) if self.k <= len(P.refine.offsets) else None
         if self.offsets is None:
@@ -115,11 +214,14 @@ class RobMRAGMethod:
 
         # the reconstruction (the TRELLIS stand-in) with the profile's lifting stride
         self.lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
-        self._dense = None
+        self._dense = encoders["dense"] if encoders else None
         from robmrag.generate.registry import build_pose_generator, pose_generator
 
         self.generator_kind = pose_generator(spec.generator).kind
-        self.generator: Any = build_pose_generator(P, spec, self._dense_encoder)
+        self.generator: Any = (RemoteGenerator(service) if service is not None
+                               and self.generator_kind != "transfer"
+                               and "generate" in service.info()
+                               else build_pose_generator(P, spec, self._dense_encoder))
 
     # ----------------------------------------------------------------------------- backends
     def _dense_encoder(self) -> Any:
@@ -147,13 +249,12 @@ class RobMRAGMethod:
 
         out = {f"encoder_{k}": f"{e.describe()} [{getattr(e, 'device', 'cpu')}]"
                for k, e in self.retriever.encoders.items()}
-        out["generator"] = (self.generator.describe() if hasattr(self.generator, "describe")
-                            else f"MLLM {self.spec.checkpoint}"
-                            + (f" + LoRA {self.spec.adapter}" if self.spec.adapter else "")
-                            + f", {self.generator.cfg.decoding} decoding")
+        out["generator"] = _generator_description(self.generator, self.spec)
         out["reconstruction"] = "RGB-D Gaussian lifting (stand-in for TRELLIS)"
         be = self.P.refine.backend
         out["renderer"] = f"gsplat ({be}: {resolve_backend(be)})"
+        if self.service is not None:
+            out["renderer"] += " (served by the inference service)"
         return out
 
     # ----------------------------------------------------------------------------- pieces
@@ -164,24 +265,15 @@ class RobMRAGMethod:
                        intrinsics=np.asarray(rec.intrinsics, dtype=np.float64),
                        cam2world=np.asarray(rec.cam2world, dtype=np.float64))
 
-    def _imd_fn(self, query: Any):  # type: ignore[no-untyped-def]
-        from robmrag.encoders import mask_to_grid
-        from robmrag.retrieval.imd import instance_matching_distance, masked_cells
-
-        r = self.retriever
-
-        def imd(img: np.ndarray, _target: Any) -> float:
-            from PIL import Image
-
-            size = r.feature_size
-            sq = img if img.shape[:2] == (size, size) else np.asarray(
-                Image.fromarray(img).resize((size, size), Image.BILINEAR))
-            feats = self._dense_encoder().features([sq])[0]
-            fg = _foreground(sq)
-            grid = mask_to_grid(fg, tuple(feats.shape[1:])) if fg.any() else None
-            return float(instance_matching_distance(query.cells, masked_cells(feats, grid)))
-
-        return imd
+    def _refine(self, view: RefView, contact_px: tuple[float, float], up: np.ndarray,
+                fwd: np.ndarray, query: Any) -> Any:
+        """:func:`refine_view` here, or in the service when there is one."""
+        item = {"view": view, "contact_px": contact_px, "up": up, "fwd": fwd,
+                "query_cells": query.cells, "offsets": self.offsets,
+                "feature_size": self.retriever.feature_size}
+        if self.service is not None:
+            return self.service.call("refine", [item])[0]
+        return refine_view(self.P, dense=self._dense_encoder(), lifter=self.lifter, **item)
 
     def refinement_example(self, obs: Observation, episode: EpisodeSpec, out_path: Any) -> Any:
         """Retrieve for ``episode`` and refine the reference even below tau_IMD; draw the figure.
@@ -191,7 +283,6 @@ class RobMRAGMethod:
         """
         from pathlib import Path
 
-        from robmrag.refine.align import refine_reference
         from robmrag.refine.figures import plot_refinement
 
         q = self.retriever.query(episode.instruction, obs.rgb, obs.object_mask)
@@ -202,9 +293,7 @@ class RobMRAGMethod:
         view = self._ref_view(ref)
         pose = ((float(ref.contact_px[0]), float(ref.contact_px[1])), np.asarray(ref.up_cam),
                 np.asarray(ref.forward_cam))
-        centre = np.zeros(3) if self.P.refine.centre == "origin" else None
-        rr = refine_reference(view, *pose, q, self._imd_fn(q), self.offsets, centre=centre,
-                              backend=self.P.refine.backend, reconstructor=self.lifter)
+        rr = self._refine(view, *pose, q)
         return plot_refinement(view.rgb, pose, rr, obs.rgb, view.intrinsics, Path(out_path),
                                title=f"{episode.instruction!r}: reference {ref.record_id}, "
                                      f"K={len(self.offsets)}, chosen k={rr.chosen + 1 if rr.chosen >= 0 else 'original'}")
@@ -260,8 +349,6 @@ class RobMRAGMethod:
         return c
 
     def _condition(self, obs: Observation, episode: EpisodeSpec) -> CachedReference:
-        from robmrag.refine.align import refine_reference
-
         info: dict[str, Any] = {}
         t0 = time.perf_counter()
         q = self.retriever.query(episode.instruction, obs.rgb, obs.object_mask)
@@ -285,11 +372,7 @@ class RobMRAGMethod:
                 info["directions"] = "lifted from the 2D arrow (2D-only reference)"
             info["refined_view"] = -1
             if ref.has_3d and res.needs_refinement and self.offsets:
-                view = self._ref_view(ref)
-                centre = np.zeros(3) if self.P.refine.centre == "origin" else None
-                rr = refine_reference(view, ref_px, up, fwd, q, self._imd_fn(q), self.offsets,
-                                      centre=centre, backend=self.P.refine.backend,
-                                      reconstructor=self.lifter)
+                rr = self._refine(self._ref_view(ref), ref_px, up, fwd, q)
                 info.update(refined_view=rr.chosen, imd_original=rr.imd_original,
                             imd_best=min([rr.imd_original, *rr.imds]) if rr.imds else None,
                             refine_ms=rr.timings.get("total", 0.0) * 1000.0,

@@ -38,14 +38,14 @@ _METHOD: Any = None
 _P: Any = None
 
 
-def _init(P: Any, spec: MethodSpec) -> None:
+def _init(P: Any, spec: MethodSpec, service: Any = None) -> None:
     global _WORLD, _METHOD, _P
     from robmrag.methods import build_method
     from robmrag.sim.world import SimWorld
 
     _P = P
     _WORLD = SimWorld(P.scene, gripper_scale=P.rollout.gripper_scale)
-    _METHOD = build_method(P, spec)
+    _METHOD = build_method(P, spec, service=service)
 
 
 def local_ok(world: Any, obs: Any, episode: EpisodeSpec, px: tuple[float, float],
@@ -129,7 +129,7 @@ def _lost_episode(deltas: tuple[float, ...], task: dict, f: TaskFailure) -> dict
 
 #: The package parts an evaluation row is computed by (as the evaluate stage's DVC deps).
 EVALUATION_CODE = ("evaluate", "methods", "retrieval", "refine", "generate", "encoders", "sim",
-                   "kb", "assets", "parallel.py", "config.py")
+                   "kb", "assets", "serve", "parallel.py", "config.py")
 
 
 def fingerprint(P: Any, spec: MethodSpec, episodes: list[dict], extra: str = "") -> str:
@@ -186,10 +186,14 @@ def evaluate(P: Any, spec: MethodSpec, episodes: list[dict], out_dir: str | Path
             for e in episodes if e["episode_id"] not in done]
     key = f"success@{min(P.rollout.deltas):g}"
     if todo:
+        from robmrag.serve.method import method_service
+
         n_workers = min(workers or P.base.workers, len(todo))
         lost = functools.partial(_lost_episode, tuple(P.rollout.deltas))
-        with path.open("a") as f, WorkerPool(_run_episode, n_workers, _init, (P, spec),
-                                             on_failure=lost, **pool_options(P.base)) as pool:
+        with method_service(P, spec, n_workers, out / "service.json") as service, \
+                path.open("a") as f, \
+                WorkerPool(_run_episode, n_workers, _init, (P, spec, service), on_failure=lost,
+                           **pool_options(P.base)) as pool:
             for _, row in pool.imap(
                 todo, label=f"evaluate {setting}/{spec.name}", unit="episode",
                 summarize=lambda rs: f"{key} {sum(r[key] for r in rs)}/{len(rs)}",

@@ -49,6 +49,10 @@ class MethodEntry:
         differs: How it differs from that original.
         trained: Whether it needs trained weights (then it runs once per training seed).
         weights: ``weights(P, seed) -> [folders]`` it loads (fingerprinted), for a trained one.
+        parts: ``parts(P, spec) -> {name: part}``: the neural parts it can run in an inference
+            service (built in the service process; :mod:`robmrag.serve.method`), or ``None``
+            (it always runs in its worker). A method with parts is built with
+            ``build(P, spec, config, service=client)`` when ``serve.mode`` is ``service``.
     """
 
     name: str
@@ -59,6 +63,7 @@ class MethodEntry:
     differs: str
     trained: bool = False
     weights: Callable[[Any, int], list[Path]] | None = None
+    parts: Callable[[Any, Any], dict[str, Any]] | None = None
 
 
 METHODS: dict[str, MethodEntry] = {}
@@ -71,7 +76,8 @@ class NoOptions:
 
 def register_method(name: str, *, config: type = NoOptions, summary: str, stands_in_for: str,
                     differs: str, trained: bool = False,
-                    weights: Callable[[Any, int], list[Path]] | None = None
+                    weights: Callable[[Any, int], list[Path]] | None = None,
+                    parts: Callable[[Any, Any], dict[str, Any]] | None = None
                     ) -> Callable[[Callable], Callable]:
     """Register ``build(P, spec, config) -> Method`` as method ``name``."""
 
@@ -79,7 +85,7 @@ def register_method(name: str, *, config: type = NoOptions, summary: str, stands
         if name in METHODS:
             raise ValueError(f"method {name!r} registered twice")
         METHODS[name] = MethodEntry(name, build, config, summary, stands_in_for, differs,
-                                    trained, weights)
+                                    trained, weights, parts)
         return build
 
     return deco
@@ -121,10 +127,17 @@ def method_config(entry: MethodEntry, options: dict[str, Any], where: str) -> An
     return entry.config(**options)
 
 
-def build_method(P: Any, spec: Any) -> Method:
-    """The method of ``spec`` (a :class:`robmrag.evaluate.method.MethodSpec`), built."""
+def build_method(P: Any, spec: Any, service: Any = None) -> Method:
+    """The method of ``spec`` (a :class:`robmrag.evaluate.method.MethodSpec`), built; with
+    ``service`` (a client of an inference service holding the entry's ``parts``) its neural
+    parts are called there."""
     entry = get_method(spec.method)
-    return entry.build(P, spec, method_config(entry, dict(spec.options), f"{spec.name}.options"))
+    cfg = method_config(entry, dict(spec.options), f"{spec.name}.options")
+    if service is None:
+        return entry.build(P, spec, cfg)
+    if entry.parts is None:
+        raise ValueError(f"method {entry.name!r} has no served parts; build it without a service")
+    return entry.build(P, spec, cfg, service=service)
 
 
 def code_fingerprint(entry: MethodEntry) -> str:

@@ -14,13 +14,19 @@ def _weights(P: Any, seed: int) -> list[Path]:
     return [p for p in (pretrain_dir(P, seed), finetune_dir(P, seed)) if p.is_dir()]
 
 
+def _parts(P: Any, spec: Any) -> dict[str, Any]:
+    from robmrag.evaluate.method import robmrag_parts
+
+    return robmrag_parts(P, spec)
+
+
 @register_method("robmrag", summary="hierarchical multimodal retrieval, 3D-aware refinement and "
                                     "pose generation (transfer or MLLM)",
                  stands_in_for="RobMRAG (the paper's method)",
                  differs="stand-in encoders, RGB-D Gaussian lifting for TRELLIS, the embedded "
                          "MLLM for Qwen2-VL-7B (see the backends)",
-                 trained=False, weights=_weights)
-def _robmrag(P: Any, spec: Any, cfg: NoOptions) -> Any:
+                 trained=False, weights=_weights, parts=_parts)
+def _robmrag(P: Any, spec: Any, cfg: NoOptions, service: Any = None) -> Any:
     from robmrag.evaluate.method import RobMRAGMethod
 
-    return RobMRAGMethod(P, spec)
+    return RobMRAGMethod(P, spec, service=service)

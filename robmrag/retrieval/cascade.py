@@ -549,12 +549,14 @@ class Retriever:
         return finish(ref_row, needs, ranked, scores)
 
 
-def method_retriever(P: Any, spec: Any, kb: Any) -> Retriever:
+def method_retriever(P: Any, spec: Any, kb: Any,
+                     encoders: Mapping[str, Any] | None = None) -> Retriever:
     """The retriever of one method: the ``retrieval`` section of ``P`` with the overrides of
     ``spec.retrieval`` (an ablation item's, e.g. ``{"top_n": 3}``), over ``kb`` with the
-    ``encoders`` section's query encoders. Every method that retrieves builds it here."""
+    ``encoders`` section's query encoders (or ``encoders``, e.g. served ones, that compute
+    the same). Every method that retrieves builds it here."""
     import dataclasses
 
     overrides = getattr(spec, "retrieval", None) or {}
     cfg = dataclasses.replace(P.retrieval, **overrides) if overrides else P.retrieval
-    return Retriever(kb, P.encoders, cfg)
+    return Retriever(kb, P.encoders, cfg, encoders=encoders)

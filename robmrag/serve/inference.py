@@ -11,9 +11,14 @@ layer's business.
   a Unix socket (or a loopback TCP port where a platform has none), with an authentication key.
 - :class:`ServiceClient` is what a worker holds: picklable (an address and a key), it connects
   on first use, one connection per process, and calls ``client.call(part, items)``.
-- :func:`encoder_parts` builds the ``encoders`` section's three encoders as parts
+- :class:`RayInferenceService` holds the same parts in one Ray actor that holds a GPU
+  (``base.backend: ray``); its :class:`RayServiceClient` has the same ``call`` / ``stats`` /
+  ``info``.
+- A part is a batch function, or a :class:`Part` that also says what it is and where it computes
+  (``info``); :func:`encoder_parts` builds the ``encoders`` section's three encoders as parts
   (``text``, ``image``, ``dense``); :class:`RemoteEncoder` gives a worker the encoder interface
-  (``encode`` / ``features``) over a client.
+  (``encode`` / ``features``, ``describe``, ``device``) over a client. Which parts a method
+  serves is the method layer's business (:mod:`robmrag.serve.method`).
 
 Every client request is answered on its own thread of the service, so concurrent workers'
 items meet in the batchers; :meth:`InferenceService.stats` reports the batch sizes reached and
@@ -29,6 +34,7 @@ import secrets
 import tempfile
 import threading
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from multiprocessing.connection import Client, Connection, Listener
 from pathlib import Path
 from typing import Any
@@ -44,7 +50,60 @@ class ServiceError(RuntimeError):
     """A part of the service raised; the message names the part and the original error."""
 
 
-def _handle(conn: Connection, batchers: dict[str, DynamicBatcher], stop: threading.Event) -> None:
+@dataclass
+class Part:
+    """A served part: its batch function and what reports say about it.
+
+    Attributes:
+        fn: ``fn(items) -> results`` (one result per item, in order).
+        describe: What it is (an encoder's ``describe()``, a generator's).
+        device: Where it computes (``cpu``, ``cuda:0``).
+    """
+
+    fn: Callable[[list[Any]], Sequence[Any]]
+    describe: str = ""
+    device: str = "cpu"
+
+    def __call__(self, items: list[Any]) -> list[Any]:
+        return list(self.fn(items))
+
+
+class ServedParts:
+    """The parts behind their batchers: what a service process or a Ray actor holds."""
+
+    def __init__(self, parts: dict[str, Callable[[list[Any]], Sequence[Any]]], max_batch: int,
+                 max_wait_s: float) -> None:
+        self.batchers = {name: DynamicBatcher(fn, max_batch, max_wait_s, name)
+                         for name, fn in parts.items()}
+        self.infos = {name: ({"describe": fn.describe, "device": fn.device}
+                             if isinstance(fn, Part) else {}) for name, fn in parts.items()}
+
+    def call(self, part: str, items: Sequence[Any]) -> list[Any]:
+        """The part's results for ``items`` (each item batched with other callers')."""
+        if part not in self.batchers:
+            raise KeyError(f"no part {part!r}; the service has {sorted(self.batchers)}")
+        futures = [self.batchers[part].submit(x) for x in items]
+        return [f.result() for f in futures]
+
+    def stats(self) -> dict[str, Any]:
+        return {n: b.stats() for n, b in self.batchers.items()}
+
+    def info(self) -> dict[str, dict[str, str]]:
+        return dict(self.infos)
+
+    def close(self) -> None:
+        for b in self.batchers.values():
+            b.close()
+
+
+def _set_threads(torch_threads: int | None) -> None:
+    if torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(torch_threads)
+
+
+def _handle(conn: Connection, served: ServedParts, stop: threading.Event) -> None:
     while True:
         try:
             msg = conn.recv()
@@ -53,13 +112,11 @@ def _handle(conn: Connection, batchers: dict[str, DynamicBatcher], stop: threadi
         op = msg[0]
         try:
             if op == "call":
-                _, part, items = msg
-                if part not in batchers:
-                    raise KeyError(f"no part {part!r}; the service has {sorted(batchers)}")
-                futures = [batchers[part].submit(x) for x in items]
-                conn.send(("ok", [f.result() for f in futures]))
+                conn.send(("ok", served.call(msg[1], msg[2])))
             elif op == "stats":
-                conn.send(("ok", {n: b.stats() for n, b in batchers.items()}))
+                conn.send(("ok", served.stats()))
+            elif op == "info":
+                conn.send(("ok", served.info()))
             elif op == "stop":
                 stop.set()
                 conn.send(("ok", None))
@@ -71,12 +128,12 @@ def _handle(conn: Connection, batchers: dict[str, DynamicBatcher], stop: threadi
 
 
 def _serve(address: str | tuple, family: str, authkey: bytes, factory: PartsFactory,
-           args: tuple, max_batch: int, max_wait_s: float, ready: Connection) -> None:
+           args: tuple, max_batch: int, max_wait_s: float, torch_threads: int | None,
+           ready: Connection) -> None:
     """The service process: build the parts, then answer clients until told to stop."""
     try:
-        parts = factory(*args)
-        batchers = {name: DynamicBatcher(fn, max_batch, max_wait_s, name)
-                    for name, fn in parts.items()}
+        _set_threads(torch_threads)
+        served = ServedParts(factory(*args), max_batch, max_wait_s)
         listener = Listener(address, family=family, authkey=authkey)
     except Exception as e:  # noqa: BLE001 -- the parent raises it
         ready.send(("error", f"{type(e).__name__}: {e}"))
@@ -90,13 +147,12 @@ def _serve(address: str | tuple, family: str, authkey: bytes, factory: PartsFact
                 conn = listener.accept()
             except (OSError, EOFError):
                 return
-            threading.Thread(target=_handle, args=(conn, batchers, stop), daemon=True).start()
+            threading.Thread(target=_handle, args=(conn, served, stop), daemon=True).start()
 
     threading.Thread(target=accept, daemon=True).start()
     stop.wait()
     listener.close()
-    for b in batchers.values():
-        b.close()
+    served.close()
 
 
 class ServiceClient:
@@ -134,6 +190,10 @@ class ServiceClient:
         """Per part: batches, items, batch-size histogram, median call and queueing times."""
         return self._request(("stats",))
 
+    def info(self) -> dict[str, dict[str, str]]:
+        """Per part: ``describe`` and ``device`` (empty for a plain function)."""
+        return self._request(("info",))
+
     def close(self) -> None:
         """Close this process's connection (the service keeps running)."""
         with self._lock:
@@ -154,11 +214,18 @@ class InferenceService:
         address: A Unix socket path, or ``(host, port)``; default a fresh socket in a temporary
             folder (loopback ``127.0.0.1`` with a free port where Unix sockets are missing).
         start_timeout_s: How long building the parts may take.
+        torch_threads: torch's intra-op threads in the service; default this process's
+            count. A CPU kernel's reduction order depends on it, so a service on other threads
+            than its caller's gives rows that differ in the last bits.
     """
 
     def __init__(self, factory: PartsFactory, args: tuple = (), max_batch: int = 16,
                  max_wait_s: float = 0.005, address: str | tuple | None = None,
-                 start_timeout_s: float = 300.0) -> None:
+                 start_timeout_s: float = 300.0, torch_threads: int | None = None) -> None:
+        if torch_threads is None:
+            import torch
+
+            torch_threads = torch.get_num_threads()
         if address is None:
             if hasattr(__import__("socket"), "AF_UNIX"):
                 self._tmp = tempfile.mkdtemp(prefix="robmrag-svc-")
@@ -171,13 +238,18 @@ class InferenceService:
         parent, child = ctx.Pipe(duplex=False)
         self.process = ctx.Process(target=_serve, daemon=True, name="robmrag-inference",
                                    args=(address, family, self.authkey, factory, args,
-                                         max_batch, max_wait_s, child))
+                                         max_batch, max_wait_s, torch_threads, child))
         self.process.start()
         child.close()
         if not parent.poll(start_timeout_s):
             self.process.kill()
             raise ServiceError(f"inference service: not ready after {start_timeout_s} s")
-        status, value = parent.recv()
+        try:
+            status, value = parent.recv()
+        except EOFError:
+            self.process.join(5)
+            raise ServiceError("inference service: its process exited before it was ready"
+                               f" (exit code {self.process.exitcode})") from None
         if status != "ok":
             self.process.join(5)
             raise ServiceError(f"inference service: the parts could not be built: {value}")
@@ -211,24 +283,25 @@ class InferenceService:
         self.close()
 
 
-def encoder_parts(encoders: dict[str, dict]) -> dict[str, Callable[[list[Any]], Sequence[Any]]]:
+def encoder_parts(encoders: dict[str, dict]) -> dict[str, Part]:
     """The ``encoders`` section's encoders as service parts: ``text`` and ``image`` by their
     ``encode``, ``dense`` by its ``features`` (built here, in the service process)."""
     from robmrag.encoders import build_from_config
 
-    parts: dict[str, Callable[[list[Any]], Sequence[Any]]] = {}
+    parts: dict[str, Part] = {}
     for kind, cfg in encoders.items():
         enc = build_from_config(kind, cfg)
-        fn = enc.features if kind == "dense" else enc.encode
-        parts[kind] = (lambda f: (lambda items: list(f(items))))(fn)
+        parts[kind] = Part(enc.features if kind == "dense" else enc.encode, enc.describe(),
+                           str(getattr(enc, "device", "cpu")))
     return parts
 
 
 class RemoteEncoder:
-    """An encoder's batch method (``encode`` or ``features``) served by an inference service."""
+    """An encoder's batch method (``encode`` or ``features``) served by an inference service;
+    :meth:`describe` and :attr:`device` are the served encoder's."""
 
-    def __init__(self, client: ServiceClient, part: str, method: str = "encode",
-                 describe: str = "") -> None:
+    def __init__(self, client: Any, part: str, method: str = "encode",
+                 describe: str | None = None) -> None:
         self.client, self.part, self.method, self._describe = client, part, method, describe
 
     def _batch(self, inputs: Sequence[Any]) -> np.ndarray:
@@ -239,6 +312,129 @@ class RemoteEncoder:
             return self._batch
         raise AttributeError(name)
 
+    def _info(self) -> dict[str, str]:
+        if "_served_info" not in self.__dict__:
+            self._served_info = self.client.info().get(self.part, {})
+        return self._served_info
+
+    @property
+    def device(self) -> str:
+        """The served encoder's device."""
+        return self._info().get("device", "cpu")
+
     def describe(self) -> str:
         """The served encoder's description, marked as served."""
-        return f"{self._describe} (served by the inference service)"
+        what = self._describe if self._describe is not None else self._info().get("describe", "")
+        return f"{what} (served by the inference service)"
+
+
+class _ServiceActor:
+    """The Ray actor of :class:`RayInferenceService` (built with ``ray.remote`` there)."""
+
+    def __init__(self, factory: PartsFactory, args: tuple, max_batch: int, max_wait_s: float,
+                 torch_threads: int | None) -> None:
+        _set_threads(torch_threads)
+        self.served = ServedParts(factory(*args), max_batch, max_wait_s)
+
+    def call(self, part: str, items: list[Any]) -> list[Any]:
+        return self.served.call(part, items)
+
+    def stats(self) -> dict[str, Any]:
+        return self.served.stats()
+
+    def info(self) -> dict[str, dict[str, str]]:
+        return self.served.info()
+
+
+class RayServiceClient:
+    """A worker's handle on a :class:`RayInferenceService` (an actor handle; picklable by Ray)."""
+
+    def __init__(self, actor: Any) -> None:
+        self.actor = actor
+
+    def _get(self, ref: Any, what: str) -> Any:
+        import ray
+
+        try:
+            return ray.get(ref)
+        except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError) as e:
+            cause = getattr(e, "cause", None) or e
+            raise ServiceError(f"inference service, {what}: {type(cause).__name__}: {cause}") \
+                from None
+
+    def call(self, part: str, items: Sequence[Any]) -> list[Any]:
+        """See :meth:`ServiceClient.call`."""
+        return self._get(self.actor.call.remote(part, list(items)), f"call {part}")
+
+    def stats(self) -> dict[str, Any]:
+        """See :meth:`ServiceClient.stats`."""
+        return self._get(self.actor.stats.remote(), "stats")
+
+    def info(self) -> dict[str, dict[str, str]]:
+        """See :meth:`ServiceClient.info`."""
+        return self._get(self.actor.info.remote(), "info")
+
+    def close(self) -> None:
+        """Nothing to close (Ray holds the connection)."""
+
+
+class RayInferenceService:
+    """The parts of ``factory(*args)`` in one Ray actor holding ``gpus`` GPUs (threaded, so
+    that concurrent workers' calls meet in its batchers); the same interface as
+    :class:`InferenceService`.
+
+    Args:
+        gpus: GPUs the actor holds (``"auto"``: 1 where the cluster has one, else 0).
+        ray_address: The cluster to join; ``None`` starts a local Ray instance with
+            ``local_cpus`` CPUs for the workers (shut down on :meth:`close`) unless one is
+            already running.
+        max_concurrency: Calls the actor runs at once (each waits in a batcher).
+    """
+
+    def __init__(self, factory: PartsFactory, args: tuple = (), max_batch: int = 16,
+                 max_wait_s: float = 0.005, gpus: int | str = "auto",
+                 ray_address: str | None = None, local_cpus: int | None = None,
+                 torch_threads: int | None = None, max_concurrency: int = 256) -> None:
+        from robmrag.parallel import import_ray
+
+        ray = import_ray()
+        self._started = False
+        if not ray.is_initialized():
+            if ray_address is None:
+                ray.init(num_cpus=local_cpus, include_dashboard=False, log_to_driver=True)
+            else:
+                ray.init(address=ray_address, log_to_driver=True)
+            self._started = True
+        if gpus == "auto":
+            gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
+        self.gpus = int(gpus)
+        actor = ray.remote(num_cpus=0, num_gpus=self.gpus,
+                           max_concurrency=max_concurrency)(_ServiceActor)
+        self.actor = actor.remote(factory, args, max_batch, max_wait_s, torch_threads)
+        self._client = RayServiceClient(self.actor)
+        self._client.info()  # the parts are built (or their error is raised) here
+
+    def client(self) -> RayServiceClient:
+        """A handle to give workers."""
+        return RayServiceClient(self.actor)
+
+    def stats(self) -> dict[str, Any]:
+        """See :meth:`ServiceClient.stats`."""
+        return self._client.stats()
+
+    def close(self) -> None:
+        """End the actor (and the local Ray instance this service started)."""
+        import ray
+
+        if self.actor is not None:
+            ray.kill(self.actor)
+            self.actor = None
+        if self._started:
+            ray.shutdown()
+            self._started = False
+
+    def __enter__(self) -> RayInferenceService:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

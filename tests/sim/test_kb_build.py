@@ -248,3 +248,58 @@ def test_every_registered_method_runs_on_the_tiny_kb(built, tmp_path: Path) -> N
             assert all(isinstance(b, dict) and b for b in rows.backends), name
     finally:
         os.chdir(cwd)
+
+
+def test_served_method_rows_equal_the_in_worker_rows(built, tmp_path: Path) -> None:
+    """serve.mode service (issue 16): RobMRAG's encoders, refinement and MLLM generator in one
+    spawned service process shared by two workers give the rows of the in-worker path, field
+    for field (times aside), and the service reports the batches it ran."""
+    import dataclasses
+    import json
+
+    from robmrag.evaluate.method import MethodSpec
+    from robmrag.evaluate.runner import evaluate
+    from robmrag.generate.checkpoints import pretrain_dir
+    from robmrag.generate.registry import pose_generator
+    from robmrag.serve.method import comparable_row
+    from robmrag.stages import run_pretrain
+
+    proj, P, _ = built
+    # a simulation (3D) reference for every query (tau_den -1), always refined (tau_imd 0), so
+    # that the served refinement runs
+    P = dataclasses.replace(P, base=dataclasses.replace(P.base, train_seeds=(0,),
+                                                        reference_cache=False),
+                            retrieval=dataclasses.replace(P.retrieval, tau_den=-1.0, tau_imd=0.0))
+    served = dataclasses.replace(P, serve=dataclasses.replace(P.serve, mode="service"))
+    eps = _episodes(proj, n=3)
+    cwd = os.getcwd()
+    os.chdir(proj)
+    try:
+        if not pretrain_dir(P, 0).is_dir():
+            run_pretrain(P)
+        r = pose_generator("mllm").resolve(P, 0, "service test")
+        specs = [MethodSpec("serve-transfer", generator="transfer"),
+                 MethodSpec("serve-mllm", generator="mllm", checkpoint=r.checkpoint)]
+        for spec in specs:
+            # two workers either way: the service computes on a worker's share of the cores,
+            # as each in-worker encoder does (a thread count changes a CPU kernel's last bits)
+            alone = evaluate(P, spec, eps, tmp_path / "worker" / spec.name, "serve", workers=2)
+            out = tmp_path / "service" / spec.name
+            shared = evaluate(served, spec, eps, out, "serve", workers=2)
+            assert not (tmp_path / "worker" / spec.name / "service.json").exists()
+            for a, b in zip(alone.to_dict("records"), shared.to_dict("records"), strict=True):
+                assert comparable_row(a) == comparable_row(b), (spec.name, a["episode_id"])
+            assert all("served by the inference service" in b["encoder_image"]
+                       for b in shared.backends), spec.name
+            stats = json.loads((out / "service.json").read_text())
+            want = {"text", "image", "dense", "refine"} | (
+                {"generate"} if spec.generator == "mllm" else set())
+            assert set(stats["parts"]) == want, spec.name
+            assert stats["workers"] == 2
+            assert stats["parts"]["image"]["items"] >= len(eps)  # one query image per episode
+            assert stats["parts"]["refine"]["items"] == int(shared.imd_original.notna().sum())
+            assert stats["parts"]["refine"]["items"] >= 1
+            if spec.generator == "mllm":
+                assert stats["parts"]["generate"]["items"] == len(eps)
+    finally:
+        os.chdir(cwd)

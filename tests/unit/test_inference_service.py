@@ -29,13 +29,26 @@ def encoders_cfg() -> dict:
 
 
 @pytest.fixture(scope="module")
-def local(encoders_cfg: dict) -> dict:
+def one_thread():
+    """This process on one torch thread, as a simulation worker is: the service must follow
+    its caller's thread count (a spawned process would take every core, and a CPU kernel's
+    reduction order changes with the thread count)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def local(encoders_cfg: dict, one_thread) -> dict:
     """The same parts in this process (the in-worker path)."""
     return encoder_parts(encoders_cfg)
 
 
 @pytest.fixture(scope="module")
-def service(encoders_cfg: dict):
+def service(encoders_cfg: dict, one_thread):
     with InferenceService(encoder_parts, (encoders_cfg,), max_batch=8, max_wait_s=0.02) as svc:
         yield svc
 
@@ -92,3 +105,53 @@ def test_errors_name_the_part(service) -> None:
     assert service.client().call("text", ["still serving"])  # the service survived both
     with pytest.raises(ServiceError, match="could not be built"):
         InferenceService(encoder_parts, ({"text": {"name": "no-such-encoder"}},))
+
+
+def test_a_method_without_parts_refuses_a_service() -> None:
+    from robmrag.config import load_params
+    from robmrag.evaluate.method import MethodSpec
+    from robmrag.methods import build_method, get_method
+
+    _, P = load_params(ROOT / "profiles" / "tiny.yaml")
+    assert get_method("robmrag").parts is not None and get_method("random_pixel").parts is None
+    with pytest.raises(ValueError, match="no served parts"):
+        build_method(P, MethodSpec("r", method="random_pixel"), service=object())
+
+
+def test_info_names_each_part_and_its_device(service, local: dict) -> None:
+    info = service.client().info()
+    assert set(info) == {"text", "image", "dense"}
+    assert all(v["device"] == "cpu" and v["describe"] for v in info.values()), info
+    enc = RemoteEncoder(service.client(), "image")
+    assert enc.device == "cpu" and info["image"]["describe"] in enc.describe()
+
+
+def test_the_ray_actor_serves_the_same_rows(encoders_cfg: dict, local: dict, one_thread) -> None:
+    """base.backend ray: the same parts in one Ray actor (no GPU here: gpus auto gives 0)."""
+    pytest.importorskip("ray")
+    from robmrag.serve.inference import RayInferenceService
+
+    images = _images(2, seed=3)
+    with RayInferenceService(encoder_parts, (encoders_cfg,), max_batch=4, local_cpus=1) as svc:
+        assert svc.gpus == 0
+        client = pickle.loads(pickle.dumps(svc.client()))
+        assert np.array_equal(np.stack(client.call("dense", images)),
+                              np.stack(local["dense"](images)))
+        assert svc.stats()["dense"]["items"] == 2
+        with pytest.raises(ServiceError, match="no part 'generate'"):
+            client.call("generate", [None])
+
+
+@pytest.mark.parametrize("key,value,expected", [("mode", "gpu", "one of in_worker, service"),
+                                                ("max_batch", 0, "an integer >= 1"),
+                                                ("gpus", -1, "'auto' or an integer >= 0"),
+                                                ("threads", 0, "null or an integer >= 1")])
+def test_a_bad_serve_value_names_its_key(key: str, value: object, expected: str) -> None:
+    from robmrag.config import load_params, params_from_dict
+    from robmrag.errors import ConfigError
+
+    raw, _ = load_params(ROOT / "profiles" / "tiny.yaml")
+    raw["serve"][key] = value
+    with pytest.raises(ConfigError, match=f"serve.{key}") as e:
+        params_from_dict(raw, "tiny.yaml")
+    assert expected in str(e.value)
