@@ -53,15 +53,6 @@ def _through_service(args: tuple) -> float:
     return time.perf_counter() - t0
 
 
-def _service_parts(encoders: dict, threads: int) -> dict:
-    import torch
-
-    from robmrag.serve.inference import encoder_parts
-
-    torch.set_num_threads(threads)
-    return encoder_parts({k: encoders[k] for k in ("image", "dense")})
-
-
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("out", type=Path)
@@ -72,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--max-wait-ms", type=float, default=5.0)
     args = ap.parse_args(argv)
     from robmrag.config import load_params
-    from robmrag.serve.inference import InferenceService
+    from robmrag.serve.inference import InferenceService, encoder_parts
 
     _, P = load_params(args.params)
     enc = P.encoders.as_dict()
@@ -88,8 +79,9 @@ def main(argv: list[str] | None = None) -> None:
                                       for s in range(args.workers)])
     res["in_worker"] = {"torch_threads_per_worker": threads, "wall_s_max": round(max(walls), 3),
                         "queries_per_s": round(args.workers * args.queries / max(walls), 2)}
-    with InferenceService(_service_parts, (enc, cores), max_batch=args.max_batch,
-                          max_wait_s=args.max_wait_ms / 1e3) as svc:
+    with InferenceService(encoder_parts, ({k: enc[k] for k in ("image", "dense")},),
+                          max_batch=args.max_batch, max_wait_s=args.max_wait_ms / 1e3,
+                          torch_threads=cores) as svc:
         client = svc.client()
         client.call("image", _images(1, 99))  # warm-up
         client.call("dense", _images(1, 99))
