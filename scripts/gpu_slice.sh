@@ -9,13 +9,16 @@
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
 #      come)
-#   3: the evaluation resumes whatever call 2 left, then `robmrag bench scaling` on 1..16 workers
+#   3: carry .devwheels/p: the evaluation resumes whatever call 2 left, then LoRA at Qwen2-VL's
+#      2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0, `robmrag bench scaling`
+#      on 1..16 workers
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000: the largest KB whose trials fit beside the rest of a 30-minute
 # device budget), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
 # and the text encoder: WordLlama (19 MB, in .devwheels/b with its own dependencies toml, pydantic,
 # pydantic-core, annotated-types and typing-inspection, which the GPU image lacks) instead of
-# MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN.
+# MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN; and where RobMRAG's neural
+# parts run (SERVE_MODE, default service: one inference service holding the GPU for all workers).
 set -u
 call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3}
 . scripts/gpu_env.sh
@@ -23,7 +26,7 @@ export TORCH_EXTENSIONS_DIR="$PWD/.devsite/torch_extensions"
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" .slice
 OVR=(base.data_dir=.slice "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
      "testset.episodes_per_category=${TESTSET_PER_CATEGORY:-70}"
-     "encoders.text={name: wordllama, device: cpu}")
+     "encoders.text={name: wordllama, device: cpu}" "serve.mode=${SERVE_MODE:-service}")
 slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$2" "${OVR[@]}" \
   2>&1 | tee -a "$OUT/slice_call$call.log"; }
 case $call in
@@ -44,8 +47,10 @@ case $call in
   3)
     slice 200 evaluate
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
-    timeout 240 python3 -m robmrag.cli bench scaling --n ${SCALING_N:-4} --workers-list 1 2 4 8 16 \
-      --figure "$OUT/sim_scaling_gpu.png" --metrics "$OUT/bench_scaling_gpu.json" 2>&1 \
+    timeout 300 python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b --steps 10 \
+      --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"
+    [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
+      --n "$SCALING_N" --workers-list 1 2 4 8 16 --figure "$OUT/sim_scaling_gpu.png" --metrics "$OUT/bench_scaling_gpu.json" 2>&1 \
       | tee "$OUT/bench_scaling.log"
     ;;
 esac
