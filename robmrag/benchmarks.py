@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -185,9 +186,14 @@ def bench_sim_cli(params_file: str = "params.yaml", n_per_category: int = 4, wor
     _, P = load_params(params_file)
     with tempfile.TemporaryDirectory() as tmp:
         items, source = _bench_items(P, n_per_category, Path(tmp))
-        res = bench_sim(items, scene_cfg=P.scene, rollout_cfg=P.rollout, sampling_cfg=P.episodes,
+        # timed as the pipeline runs its episodes: the test set's oracle pulls and the
+        # evaluations' episodes render no frame after the pull (only the evaluation gallery's few
+        # cases and the KB's accepted records render one)
+        rcfg = dataclasses.replace(P.rollout, render_final=False)
+        res = bench_sim(items, scene_cfg=P.scene, rollout_cfg=rcfg, sampling_cfg=P.episodes,
                         n_workers=workers, n_fresh=fresh)
     res["episodes_from"] = source
+    res["final_render"] = "off (as the test set's and the evaluations' episodes run)"
     metrics = Path("reports/metrics/testset.json")
     if source == "testset" and metrics.exists():
         for row in json.loads(metrics.read_text())["per_category"]:

@@ -147,8 +147,9 @@ def robmrag_parts(P: Any, spec: MethodSpec) -> dict[str, Any]:
 
     from robmrag.refine.render import resolve_backend
 
-    parts["refine"] = Part(refine, f"RGB-D Gaussian lifting + gsplat ({resolve_backend(P.refine.backend)})"
-                           " + dense IMD", str(resolve_backend(P.refine.backend)))
+    backend = str(resolve_backend(P.refine.backend))
+    parts["refine"] = Part(refine, f"RGB-D Gaussian lifting + gsplat ({backend}) + dense IMD",
+                           backend)
     kind = pose_generator(spec.generator).kind
     if kind != "transfer" and getattr(P.generator, "backend", None) != "openai":
         gen = build_pose_generator(P, spec, lambda: _Dense)
@@ -201,10 +202,9 @@ class RobMRAGMethod:
         self.kb = kb if kb is not None else robmrag.kb.load(kb_dir(P))
         encoders = None
         if service is not None:
-            from robmrag.serve.inference import RemoteEncoder
+            from robmrag.serve.inference import remote_encoders
 
-            encoders = {k: RemoteEncoder(service, k, "features" if k == "dense" else "encode")
-                        for k in ("text", "image", "dense")}
+            encoders = remote_encoders(service)
         self.retriever = method_retriever(P, spec, self.kb, encoders=encoders)
         self.k = P.refine.k if spec.refine_k is None else spec.refine_k
         self.offsets = P.refine.active_offsets(self.k) if self.k <= len(P.refine.offsets) else None
@@ -212,8 +212,10 @@ class RobMRAGMethod:
             raise ValueError(f"refine_k={self.k} but only {len(P.refine.offsets)} offsets listed")
         from robmrag.refine.gaussians import RGBDLifter
 
-        # the reconstruction (the TRELLIS stand-in) with the profile's lifting stride
-        self.lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
+        # the reconstruction (the TRELLIS stand-in) with the profile's lifting stride; a served
+        # method refines in the service, which has its own
+        self.lifter = (RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
+                       if service is None else None)
         self._dense = encoders["dense"] if encoders else None
         from robmrag.generate.registry import build_pose_generator, pose_generator
 

@@ -114,19 +114,38 @@ def _kb(P: Any) -> Any:
     return robmrag.kb.load(kb_dir(P))
 
 
+def encoder_parts_of(P: Any, spec: Any) -> dict[str, Any]:
+    """The served parts of the retrieval and transfer baselines: the ``encoders`` section's
+    query encoders (``serve.mode: service``, :mod:`robmrag.serve.method`)."""
+    from robmrag.serve.inference import encoder_parts
+
+    return encoder_parts(P.encoders.as_dict())
+
+
+def served_encoders(service: Any) -> dict[str, Any] | None:
+    """A method's encoders in the inference service of ``service`` (a client), or ``None``
+    (each worker builds its own)."""
+    if service is None:
+        return None
+    from robmrag.serve.inference import remote_encoders
+
+    return remote_encoders(service)
+
+
 class RandomReference(_Base):
     """The transfer generator fed a random simulation record of the KB (seeded per episode)
     instead of the retrieved one: what retrieval adds."""
 
-    def __init__(self, P: Any, spec: Any) -> None:
+    def __init__(self, P: Any, spec: Any, service: Any = None) -> None:
         super().__init__(P, spec, "random_reference")
         from robmrag.encoders import build_from_config
         from robmrag.generate.transfer import TransferGenerator
 
         self.kb = _kb(P)
         self.records = [r for r in self.kb.records if r.has_3d]
-        self.transfer = TransferGenerator(build_from_config("dense",
-                                                            P.encoders.as_dict()["dense"]))
+        served = served_encoders(service)
+        self.transfer = TransferGenerator(served["dense"] if served else build_from_config(
+            "dense", P.encoders.as_dict()["dense"]))
 
     def backends(self) -> dict[str, str]:
         return {"generator": self.transfer.describe(), "reference": "a random KB sim record"}
@@ -146,9 +165,10 @@ class RandomReference(_Base):
 @register_method("random_reference",
                  summary="the transfer generator fed a random KB simulation record",
                  stands_in_for="RobMRAG without retrieval (what retrieval adds)",
-                 differs="no retrieval, no refinement")
-def _random_reference(P: Any, spec: Any, cfg: NoOptions) -> RandomReference:
-    return RandomReference(P, spec)
+                 differs="no retrieval, no refinement", parts=encoder_parts_of)
+def _random_reference(P: Any, spec: Any, cfg: NoOptions,
+                      service: Any = None) -> RandomReference:
+    return RandomReference(P, spec, service)
 
 
 class RAMStyle(_Base):
@@ -157,14 +177,14 @@ class RAMStyle(_Base):
     the candidate directions (plus and minus the depth normal at the contact, and the camera's
     axes) the one whose image-plane projection agrees best with the reference's 2D pull arrow."""
 
-    def __init__(self, P: Any, spec: Any) -> None:
+    def __init__(self, P: Any, spec: Any, service: Any = None) -> None:
         super().__init__(P, spec, "ram")
 
         from robmrag.generate.transfer import TransferGenerator
         from robmrag.retrieval import method_retriever
 
         self.kb = _kb(P)
-        self.retriever = method_retriever(P, spec, self.kb)
+        self.retriever = method_retriever(P, spec, self.kb, encoders=served_encoders(service))
         dense = self.retriever.encoders.get("dense")
         if dense is None:
             from robmrag.encoders import build_from_config
@@ -216,6 +236,7 @@ class RAMStyle(_Base):
                  stands_in_for="RAM (Kuang et al. 2024)",
                  differs="EfficientNet-Lite0 features for DIFT/SD; the project's cascade for its "
                          "unreleased retrieval; direction from the depth normal and the camera "
-                         "axes instead of GSNet grasps and normal clusters")
-def _ram(P: Any, spec: Any, cfg: NoOptions) -> RAMStyle:
-    return RAMStyle(P, spec)
+                         "axes instead of GSNet grasps and normal clusters",
+                 parts=encoder_parts_of)
+def _ram(P: Any, spec: Any, cfg: NoOptions, service: Any = None) -> RAMStyle:
+    return RAMStyle(P, spec, service)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from robmrag.methods.baselines import _Base, _kb
+from robmrag.methods.baselines import _Base, _kb, encoder_parts_of, served_encoders
 from robmrag.methods.registry import NoOptions, register_method
 from robmrag.sim.types import EpisodeSpec, Observation, PoseAction
 
@@ -18,12 +18,12 @@ from robmrag.sim.types import EpisodeSpec, Observation, PoseAction
 class CopyReference(_Base):
     """The retrieved reference's contact pixel and directions, copied (module docstring)."""
 
-    def __init__(self, P: Any, spec: Any) -> None:
+    def __init__(self, P: Any, spec: Any, service: Any = None) -> None:
         super().__init__(P, spec, "copy_reference")
         from robmrag.retrieval import method_retriever
 
         self.kb = _kb(P)
-        self.retriever = method_retriever(P, spec, self.kb)
+        self.retriever = method_retriever(P, spec, self.kb, encoders=served_encoders(service))
 
     def backends(self) -> dict[str, str]:
         out = {f"encoder_{k}": e.describe() for k, e in self.retriever.encoders.items()}
@@ -54,6 +54,7 @@ class CopyReference(_Base):
                  summary="the retrieved reference's contact pixel and directions, copied",
                  stands_in_for="nearest-reference pose copying: retrieval with no "
                                "correspondence, refinement or generation",
-                 differs="not a published method; RobMRAG's own retrieval")
-def _copy_reference(P: Any, spec: Any, cfg: NoOptions) -> CopyReference:
-    return CopyReference(P, spec)
+                 differs="not a published method; RobMRAG's own retrieval",
+                 parts=encoder_parts_of)
+def _copy_reference(P: Any, spec: Any, cfg: NoOptions, service: Any = None) -> CopyReference:
+    return CopyReference(P, spec, service)

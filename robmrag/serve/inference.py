@@ -23,7 +23,9 @@ layer's business.
 Every client request is answered on its own thread of the service, so concurrent workers'
 items meet in the batchers; :meth:`InferenceService.stats` reports the batch sizes reached and
 the call times per part. An exception in a part is sent back and raised in the client with the
-part's name; a request never hangs on a dead service (the client's connection breaks).
+part's name; a request never hangs on a dead service: its connection breaks, the service is
+started again at the same address (up to ``max_restarts`` times) and the request is sent once
+more (every part is a pure function of its items); past that the client raises.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import os
 import secrets
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Client, Connection, Listener
@@ -156,7 +159,14 @@ def _serve(address: str | tuple, family: str, authkey: bytes, factory: PartsFact
 
 
 class ServiceClient:
-    """A worker's handle on an :class:`InferenceService` (picklable; connects on first use)."""
+    """A worker's handle on an :class:`InferenceService` (picklable; connects on first use).
+
+    A request whose connection breaks (the service died) is sent once more on a new connection,
+    after waiting up to :attr:`RECONNECT_S` for the restarted service to listen.
+    """
+
+    #: How long a request waits for a restarted service (building the parts included).
+    RECONNECT_S = 300.0
 
     def __init__(self, address: str | tuple, family: str, authkey: bytes) -> None:
         self.address, self.family, self.authkey = address, family, authkey
@@ -170,13 +180,34 @@ class ServiceClient:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(state["address"], state["family"], state["authkey"])  # type: ignore[misc]
 
+    def _connect(self, wait_s: float) -> Connection:
+        """A new connection, waiting up to ``wait_s`` for a restarting service to listen."""
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                return Client(self.address, family=self.family, authkey=self.authkey)
+            except OSError:
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.2)
+
     def _request(self, msg: tuple) -> Any:
         with self._lock:
-            if self._conn is None or self._pid != os.getpid():
-                self._conn = Client(self.address, family=self.family, authkey=self.authkey)
-                self._pid = os.getpid()
-            self._conn.send(msg)
-            status, value = self._conn.recv()
+            for attempt in (0, 1):
+                try:
+                    if self._conn is None or self._pid != os.getpid():
+                        self._conn = self._connect(self.RECONNECT_S if attempt else 0.0)
+                        self._pid = os.getpid()
+                    self._conn.send(msg)
+                    status, value = self._conn.recv()
+                    break
+                except (EOFError, OSError) as e:
+                    # the service died: its supervisor restarts it at the same address, and
+                    # every part is a pure function of its items, so the request is sent again
+                    self._conn = None
+                    if attempt:
+                        raise ServiceError(f"inference service at {self.address!r}: "
+                                           f"unreachable ({type(e).__name__}: {e})") from e
         if status != "ok":
             raise ServiceError(f"inference service, {msg[0]} {msg[1] if len(msg) > 1 else ''}:"
                                f" {value}")
@@ -217,11 +248,14 @@ class InferenceService:
         torch_threads: torch's intra-op threads in the service; default this process's
             count. A CPU kernel's reduction order depends on it, so a service on other threads
             than its caller's gives rows that differ in the last bits.
+        max_restarts: How often a dead service process is started again, at the same address
+            (a supervising thread; :attr:`restarts` counts them).
     """
 
     def __init__(self, factory: PartsFactory, args: tuple = (), max_batch: int = 16,
                  max_wait_s: float = 0.005, address: str | tuple | None = None,
-                 start_timeout_s: float = 300.0, torch_threads: int | None = None) -> None:
+                 start_timeout_s: float = 300.0, torch_threads: int | None = None,
+                 max_restarts: int = 3) -> None:
         if torch_threads is None:
             import torch
 
@@ -232,18 +266,33 @@ class InferenceService:
                 address = str(Path(self._tmp) / "service.sock")
             else:
                 address = ("127.0.0.1", 0)
-        family = "AF_UNIX" if isinstance(address, str) else "AF_INET"
+        self.family = "AF_UNIX" if isinstance(address, str) else "AF_INET"
         self.authkey = secrets.token_bytes(32)
+        self._spawn_args = (factory, args, max_batch, max_wait_s, torch_threads)
+        self.start_timeout_s, self.max_restarts = start_timeout_s, max_restarts
+        #: Times the service process died and was started again (:meth:`_watch`).
+        self.restarts = 0
+        self._closing = threading.Event()
+        self.address = self._start(address)
+        self._client = ServiceClient(self.address, self.family, self.authkey)
+        self._watcher = threading.Thread(target=self._watch, daemon=True,
+                                         name="robmrag-inference-watch")
+        self._watcher.start()
+
+    def _start(self, address: str | tuple) -> str | tuple:
+        """Spawn the service process at ``address`` and wait until it listens; its address."""
+        if isinstance(address, str) and os.path.exists(address):
+            os.unlink(address)  # a dead service's socket file
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe(duplex=False)
         self.process = ctx.Process(target=_serve, daemon=True, name="robmrag-inference",
-                                   args=(address, family, self.authkey, factory, args,
-                                         max_batch, max_wait_s, torch_threads, child))
+                                   args=(address, self.family, self.authkey,
+                                         *self._spawn_args, child))
         self.process.start()
         child.close()
-        if not parent.poll(start_timeout_s):
+        if not parent.poll(self.start_timeout_s):
             self.process.kill()
-            raise ServiceError(f"inference service: not ready after {start_timeout_s} s")
+            raise ServiceError(f"inference service: not ready after {self.start_timeout_s} s")
         try:
             status, value = parent.recv()
         except EOFError:
@@ -253,8 +302,26 @@ class InferenceService:
         if status != "ok":
             self.process.join(5)
             raise ServiceError(f"inference service: the parts could not be built: {value}")
-        self.address, self.family = value, family
-        self._client = ServiceClient(self.address, family, self.authkey)
+        return value
+
+    def _watch(self) -> None:
+        """Start the service again, at the same address, whenever its process dies (up to
+        ``max_restarts`` times); clients reconnect (:class:`ServiceClient`)."""
+        while not self._closing.wait(0.5):
+            if self.process.is_alive() or self._closing.is_set():
+                continue
+            if self.restarts >= self.max_restarts:
+                print(f"inference service: died (exit code {self.process.exitcode}) after "
+                      f"{self.restarts} restart(s); not restarted again", flush=True)
+                return
+            self.restarts += 1
+            print(f"inference service: died (exit code {self.process.exitcode}); restart "
+                  f"{self.restarts} of at most {self.max_restarts}", flush=True)
+            try:
+                self._start(self.address)
+            except ServiceError as e:
+                print(f"inference service: the restart failed: {e}", flush=True)
+                return
 
     def client(self) -> ServiceClient:
         """A handle to give workers (picklable)."""
@@ -265,7 +332,9 @@ class InferenceService:
         return self._client.stats()
 
     def close(self) -> None:
-        """Stop the service process."""
+        """Stop the service process (and its supervision)."""
+        self._closing.set()
+        self._watcher.join(5)
         if self.process.is_alive():
             try:
                 self._client._request(("stop",))
@@ -283,15 +352,20 @@ class InferenceService:
         self.close()
 
 
+#: The batch method by which each kind of encoder is served (and called through
+#: :class:`RemoteEncoder`): one rule for the service and its clients.
+ENCODER_BATCH_METHODS: dict[str, str] = {"text": "encode", "image": "encode", "dense": "features"}
+
+
 def encoder_parts(encoders: dict[str, dict]) -> dict[str, Part]:
-    """The ``encoders`` section's encoders as service parts: ``text`` and ``image`` by their
-    ``encode``, ``dense`` by its ``features`` (built here, in the service process)."""
+    """The ``encoders`` section's encoders as service parts, each by its
+    :data:`ENCODER_BATCH_METHODS` method (built here, in the service process)."""
     from robmrag.encoders import build_from_config
 
     parts: dict[str, Part] = {}
     for kind, cfg in encoders.items():
         enc = build_from_config(kind, cfg)
-        parts[kind] = Part(enc.features if kind == "dense" else enc.encode, enc.describe(),
+        parts[kind] = Part(getattr(enc, ENCODER_BATCH_METHODS[kind]), enc.describe(),
                            str(getattr(enc, "device", "cpu")))
     return parts
 
@@ -326,6 +400,11 @@ class RemoteEncoder:
         """The served encoder's description, marked as served."""
         what = self._describe if self._describe is not None else self._info().get("describe", "")
         return f"{what} (served by the inference service)"
+
+
+def remote_encoders(client: Any) -> dict[str, RemoteEncoder]:
+    """The service's encoders (:data:`ENCODER_BATCH_METHODS`) as encoders of a client."""
+    return {k: RemoteEncoder(client, k, m) for k, m in ENCODER_BATCH_METHODS.items()}
 
 
 class _ServiceActor:
@@ -389,12 +468,15 @@ class RayInferenceService:
             ``local_cpus`` CPUs for the workers (shut down on :meth:`close`) unless one is
             already running.
         max_concurrency: Calls the actor runs at once (each waits in a batcher).
+        max_restarts: How often Ray starts a dead actor again (its calls in flight are retried
+            as often).
     """
 
     def __init__(self, factory: PartsFactory, args: tuple = (), max_batch: int = 16,
                  max_wait_s: float = 0.005, gpus: int | str = "auto",
                  ray_address: str | None = None, local_cpus: int | None = None,
-                 torch_threads: int | None = None, max_concurrency: int = 256) -> None:
+                 torch_threads: int | None = None, max_concurrency: int = 256,
+                 max_restarts: int = 3) -> None:
         from robmrag.parallel import import_ray
 
         ray = import_ray()
@@ -408,8 +490,10 @@ class RayInferenceService:
         if gpus == "auto":
             gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
         self.gpus = int(gpus)
-        actor = ray.remote(num_cpus=0, num_gpus=self.gpus,
-                           max_concurrency=max_concurrency)(_ServiceActor)
+        # a dead actor is started again by Ray, and its calls in flight are sent again (every
+        # part is a pure function of its items)
+        actor = ray.remote(num_cpus=0, num_gpus=self.gpus, max_concurrency=max_concurrency,
+                           max_restarts=max_restarts, max_task_retries=max_restarts)(_ServiceActor)
         self.actor = actor.remote(factory, args, max_batch, max_wait_s, torch_threads)
         self._client = RayServiceClient(self.actor)
         self._client.info()  # the parts are built (or their error is raised) here

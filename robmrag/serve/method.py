@@ -97,5 +97,7 @@ def method_service(P: Any, spec: Any, workers: int,
                 Path(stats_path).write_text(json.dumps(
                     {"where": where, "workers": workers, "serve": {
                         "max_batch": S.max_batch, "max_wait_ms": S.max_wait_ms,
-                        "torch_threads": threads}, "info": info, "parts": stats},
+                        "torch_threads": threads}, "info": info, "parts": stats,
+                     # a restarted process's stats are its own (InferenceService._watch)
+                     "restarts": getattr(svc, "restarts", None)},
                     indent=2, default=str) + "\n")

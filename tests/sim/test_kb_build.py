@@ -251,9 +251,10 @@ def test_every_registered_method_runs_on_the_tiny_kb(built, tmp_path: Path) -> N
 
 
 def test_served_method_rows_equal_the_in_worker_rows(built, tmp_path: Path) -> None:
-    """serve.mode service (issue 16): RobMRAG's encoders, refinement and MLLM generator in one
-    spawned service process shared by two workers give the rows of the in-worker path, field
-    for field (times aside), and the service reports the batches it ran."""
+    """serve.mode service (issue 16): RobMRAG's encoders, refinement and MLLM generator, and
+    the RAM and copy-reference baselines' encoders, in one spawned service process shared by
+    two workers give the rows of the in-worker path, field for field (times aside), and the
+    service reports the batches it ran."""
     import dataclasses
     import json
 
@@ -278,9 +279,14 @@ def test_served_method_rows_equal_the_in_worker_rows(built, tmp_path: Path) -> N
         if not pretrain_dir(P, 0).is_dir():
             run_pretrain(P)
         r = pose_generator("mllm").resolve(P, 0, "service test")
-        specs = [MethodSpec("serve-transfer", generator="transfer"),
-                 MethodSpec("serve-mllm", generator="mllm", checkpoint=r.checkpoint)]
-        for spec in specs:
+        encoders = {"text", "image", "dense"}
+        specs = [(MethodSpec("serve-transfer", generator="transfer"), encoders | {"refine"}),
+                 (MethodSpec("serve-mllm", generator="mllm", checkpoint=r.checkpoint),
+                  encoders | {"refine", "generate"}),
+                 # the baselines that retrieve or transfer serve their encoders
+                 (MethodSpec("serve-ram", method="ram"), encoders),
+                 (MethodSpec("serve-copy", method="copy_reference"), encoders)]
+        for spec, want in specs:
             # two workers either way: the service computes on a worker's share of the cores,
             # as each in-worker encoder does (a thread count changes a CPU kernel's last bits)
             alone = evaluate(P, spec, eps, tmp_path / "worker" / spec.name, "serve", workers=2)
@@ -292,13 +298,12 @@ def test_served_method_rows_equal_the_in_worker_rows(built, tmp_path: Path) -> N
             assert all("served by the inference service" in b["encoder_image"]
                        for b in shared.backends), spec.name
             stats = json.loads((out / "service.json").read_text())
-            want = {"text", "image", "dense", "refine"} | (
-                {"generate"} if spec.generator == "mllm" else set())
             assert set(stats["parts"]) == want, spec.name
-            assert stats["workers"] == 2
+            assert stats["workers"] == 2 and stats["restarts"] == 0
             assert stats["parts"]["image"]["items"] >= len(eps)  # one query image per episode
-            assert stats["parts"]["refine"]["items"] == int(shared.imd_original.notna().sum())
-            assert stats["parts"]["refine"]["items"] >= 1
+            if "refine" in want:
+                assert stats["parts"]["refine"]["items"] == int(shared.imd_original.notna().sum())
+                assert stats["parts"]["refine"]["items"] >= 1
             if spec.generator == "mllm":
                 assert stats["parts"]["generate"]["items"] == len(eps)
     finally:

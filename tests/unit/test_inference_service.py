@@ -155,3 +155,35 @@ def test_a_bad_serve_value_names_its_key(key: str, value: object, expected: str)
     with pytest.raises(ConfigError, match=f"serve.{key}") as e:
         params_from_dict(raw, "tiny.yaml")
     assert expected in str(e.value)
+
+
+def _pid_parts() -> dict:
+    """A part answering with its service process's id (module level: pickled to the service)."""
+    import os
+
+    return {"pid": lambda items: [os.getpid() for _ in items]}
+
+
+def _wait_for(cond, timeout: float = 60.0) -> None:
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.1)
+
+
+def test_a_dead_service_is_started_again_and_the_request_sent_once_more(monkeypatch) -> None:
+    with InferenceService(_pid_parts, max_restarts=1) as svc:
+        client = pickle.loads(pickle.dumps(svc.client()))
+        (first,) = client.call("pid", [0])
+        assert first == svc.process.pid
+        svc.process.kill()
+        (second,) = client.call("pid", [0])  # the broken connection, then the new process
+        assert second != first and second == svc.process.pid and svc.restarts == 1
+        svc.process.kill()  # past max_restarts: not started again, and the client says so
+        _wait_for(lambda: not svc._watcher.is_alive())
+        monkeypatch.setattr(type(client), "RECONNECT_S", 0.5)
+        with pytest.raises(ServiceError, match="unreachable"):
+            client.call("pid", [0])
+        assert svc.restarts == 1
