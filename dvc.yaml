@@ -200,10 +200,12 @@ stages:
 
   # One stage per Table 1 setting, each with its own extra dependency: zero_shot the KB (with
   # evaluate.zero_shot_generator: mllm it also reads data/pretrain: run `dvc repro pretrain`
-  # first), all the fine-tuned adapter, local the rows of all (no new rollouts).
+  # first), zero_shot_mllm the pretrained-only MLLM, all the fine-tuned adapter, local the rows
+  # of all (no new rollouts).
   evaluate:
     foreach:
       zero_shot: {dep: data/kb}
+      zero_shot_mllm: {dep: data/pretrain}
       all: {dep: data/finetune}
       local: {dep: data/evaluate/all}
     do:
@@ -419,6 +421,7 @@ stages:
       - robmrag/sim
       - robmrag/stages/__init__.py
       - ${base.data_dir}/evaluate/zero_shot
+      - ${base.data_dir}/evaluate/zero_shot_mllm
       - ${base.data_dir}/evaluate/all
       - ${base.data_dir}/evaluate/local
       - ${base.data_dir}/ablate

@@ -14,8 +14,10 @@
 # Runs RobMRAG over every frozen test episode (retrieval from the instruction and the observation,
 # 3D-aware refinement, pose generation, the suction pull in SAPIEN) and scores it. Every episode is
 # one row, failures included (strict denominator); rows are written as they finish, so a killed
-# run resumes. `item.setting` is `zero_shot`, `all` (after LoRA fine-tuning) or `local` (the `all`
-# rows whose predicted contact is on the target part where the affordance is high).
+# run resumes. `item.setting` is `zero_shot` (`evaluate.zero_shot_generator`), `zero_shot_mllm`
+# (the MLLM after generic pre-training only, never trained on a pose: the paper's zero-shot row),
+# `all` (after LoRA fine-tuning) or `local` (the `all` rows whose predicted contact is on the
+# target part where the affordance is high).
 
 # %% tags=["parameters"]
 base: dict = {}  # help: params.yaml 'base' section (injected by robmrag.nb)
@@ -29,7 +31,7 @@ refine: dict = {}  # help: params.yaml 'refine' section
 generator: dict = {}  # help: params.yaml 'generator' section
 evaluate: dict = {}  # help: params.yaml 'evaluate' section
 serve: dict = {}  # help: params.yaml 'serve' section (where the method's neural parts run)
-item: dict = {"setting": "zero_shot"}  # help: the foreach item: {setting: zero_shot|all|local}
+item: dict = {"setting": "zero_shot"}  # help: the foreach item: {setting: zero_shot|zero_shot_mllm|all|local}
 params_file: str = "params.yaml"  # help: the file the sections came from
 
 # %%

@@ -234,8 +234,9 @@ finetune:
   # the ManipLLM-style adapter (no reference in its prompts): the same steps as the adapter above
   no_reference_steps: 3
 
-# Table 1's settings (zero_shot, all, local). zero_shot_generator: transfer (training-free) or mllm
-# (the pretrained-only MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
+# Table 1's settings: zero_shot, zero_shot_mllm (the pretrained-only MLLM: the paper's zero-shot
+# row), all, local. zero_shot_generator: transfer (training-free) or mllm (the pretrained-only
+# MLLM, never trained on a pose); checkpoint: a zero-shot mllm override only.
 evaluate: {zero_shot_generator: transfer, checkpoint: null, n_boot: 200, workers: null,
   gallery_per_category: 2}
 

@@ -7,7 +7,10 @@ from dataclasses import dataclass, field
 from robmrag.errors import ConfigError
 from robmrag.generate.registry import pose_generator_names
 
-SETTINGS = ("zero_shot", "all", "local")
+#: Table 1's settings: ``zero_shot`` (``evaluate.zero_shot_generator``), ``zero_shot_mllm`` (the
+#: MLLM with retrieval and no pose training: the paper's zero-shot row), ``all`` and ``local``
+#: (after LoRA fine-tuning).
+SETTINGS = ("zero_shot", "zero_shot_mllm", "all", "local")
 #: Generators the zero-shot setting may run (never fine-tuned on poses).
 GENERATORS = pose_generator_names(zero_shot_only=True)
 

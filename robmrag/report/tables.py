@@ -43,7 +43,8 @@ PAPER = "reported in the paper"
 #: The four average columns of Table 1, after the 30 category columns.
 AVG_COLUMNS = ("seen AVG", "unseen AVG", "seen mean (sample-weighted)",
                "unseen mean (sample-weighted)")
-SETTING_LABELS = {"zero_shot": "Zero-shot", "all": "All", "local": "Local"}
+SETTING_LABELS = {"zero_shot": "Zero-shot", "zero_shot_mllm": "Zero-shot, MLLM", "all": "All",
+                  "local": "Local"}
 
 
 

@@ -1,13 +1,15 @@
 """The ``evaluate@<setting>`` stages: Table 1's zero-shot, All and Local settings.
 
 - ``zero_shot``: RobMRAG with no task training (the ``evaluate.zero_shot_generator``);
+- ``zero_shot_mllm``: RobMRAG with the MLLM after its generic pre-training only, never trained
+  on a pose: the paper's zero-shot row (retrieval, refinement and an MLLM, no pose training);
 - ``all``: after LoRA fine-tuning, every test episode;
 - ``local``: the ``all`` rows whose predicted contact lies on the episode's target movable part
   where its affordance is >= ``episodes.aff_threshold`` (``local_ok``, see
   :mod:`robmrag.evaluate.runner`); computed from ``all``'s rows, no new rollouts.
 
-A setting that evaluates a trained generator (``all``, ``local``; ``zero_shot`` with the
-pretrained-only MLLM) runs once per training seed (``base.train_seeds``) into
+A setting that evaluates a trained generator (``all``, ``local``, ``zero_shot_mllm``; ``zero_shot``
+with ``zero_shot_generator: mllm``) runs once per training seed (``base.train_seeds``) into
 ``data/evaluate/<setting>/seed<s>/``. Each writes ``data/evaluate/<setting>[/seed<s>]/rows.jsonl``
 (one row per episode, resumable),
 ``reports/metrics/evaluate_<setting>.json`` and ``reports/tables/evaluate_<setting>.md``.
@@ -49,10 +51,19 @@ class EvaluateResult:
     metrics_path: Path
 
 
+def setting_generator(P: Any, setting: str) -> str:
+    """The pose generator (a :mod:`robmrag.generate.registry` name) a setting evaluates."""
+    if setting not in SETTINGS:
+        raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
+    return {"zero_shot": P.evaluate.zero_shot_generator,
+            "zero_shot_mllm": "mllm"}.get(setting, "mllm_lora")
+
+
 def method_for(P: Any, setting: str, seed: int | None = None) -> MethodSpec:
     """The method a setting evaluates.
 
-    ``zero_shot`` runs ``evaluate.zero_shot_generator``; ``all`` / ``local`` the fine-tuned
+    ``zero_shot`` runs ``evaluate.zero_shot_generator``; ``zero_shot_mllm`` the pretrained-only
+    ``mllm`` (the ``pretrain`` stage's model of ``seed``); ``all`` / ``local`` the fine-tuned
     ``mllm_lora`` (the checkpoint the ``finetune`` stage of ``seed`` started from, with its LoRA
     adapter and pose head). The generator registry (:mod:`robmrag.generate.registry`) resolves
     the files.
@@ -64,14 +75,12 @@ def method_for(P: Any, setting: str, seed: int | None = None) -> MethodSpec:
     from robmrag.generate.registry import GeneratorUnavailable, pose_generator
 
     s = int(P.base.train_seeds[0] if seed is None else seed)
-    if setting not in SETTINGS:
-        raise ValueError(f"unknown setting {setting!r}; expected one of {SETTINGS}")
-    gen = P.evaluate.zero_shot_generator if setting == "zero_shot" else "mllm_lora"
+    gen = setting_generator(P, setting)
     try:
         r = pose_generator(gen).resolve(P, s, f"evaluate@{setting}")
     except GeneratorUnavailable as e:
         raise FileNotFoundError(str(e)) from e
-    name = f"robmrag-{gen}" if setting == "zero_shot" else "robmrag-mllm-lora"
+    name = f"robmrag-{gen}".replace("_", "-")
     return MethodSpec(name=name, generator=gen, checkpoint=r.checkpoint, adapter=r.adapter)
 
 
@@ -79,8 +88,7 @@ def trained(P: Any, setting: str) -> bool:
     """Whether a setting evaluates a trained generator (so it runs once per training seed)."""
     from robmrag.generate.registry import pose_generator
 
-    gen = P.evaluate.zero_shot_generator if setting == "zero_shot" else "mllm_lora"
-    return pose_generator(gen).per_seed(P)
+    return pose_generator(setting_generator(P, setting)).per_seed(P)
 
 
 from robmrag.report.rows import rows_path  # noqa: E402  (one place)
@@ -134,7 +142,7 @@ def run_evaluate(P: Any, setting: str) -> EvaluateResult:
                 print(f"evaluate@{setting}: training seed {s} ({spec.checkpoint}, adapter "
                       f"{spec.adapter})", flush=True)
             episodes = load_episodes(testset_dir(P))
-            # the gallery's pictures: zero-shot and the first training seed of All
+            # the gallery's pictures: the untrained setting and each trained one's first seed
             keep = (case_episodes(episodes, P.evaluate.gallery_per_category)
                     if s in (None, seeds[0]) else set())
             rows = evaluate(P, spec, episodes, out, setting, workers=P.evaluate.workers,

@@ -39,9 +39,12 @@ PLOTS = Path("plots")
 SUMMARY_PATH = Path("metrics/summary.json")
 #: The settings of the headline metrics (:func:`summary_metrics`), RobMRAG's rows of Table 1,
 #: and the (setting, split) pairs it reports (the paper's Local row is the seen split's).
-SUMMARY_SETTINGS = ("zero_shot", "all", "local")
-SUMMARY_KEYS = (("zero_shot", "seen"), ("zero_shot", "unseen"), ("all", "seen"),
-                ("all", "unseen"), ("local", "seen"))
+SUMMARY_SETTINGS = ("zero_shot", "zero_shot_mllm", "all", "local")
+SUMMARY_KEYS = (("zero_shot", "seen"), ("zero_shot", "unseen"), ("zero_shot_mllm", "seen"),
+                ("zero_shot_mllm", "unseen"), ("all", "seen"), ("all", "unseen"),
+                ("local", "seen"))
+#: The short key of each setting in ``summary.json``.
+SUMMARY_NAMES = {"zero_shot": "zs", "zero_shot_mllm": "zs_mllm"}
 #: The figure this stage writes (left out of the qualitative figures).
 SWEEP_FIGURE = FIGURES / "ablation_topn_k.png"
 #: Qualitative figures of other stages, in report order (others follow by name).
@@ -152,16 +155,17 @@ def _page_header(P: Any, settings: dict[str, pd.DataFrame], n_line: str,
 
 def _per_category_figure(P: Any, settings: dict[str, pd.DataFrame], avg: pd.DataFrame,
                          root: Path) -> Path:
-    """RobMRAG's zero-shot and All rows beside the strongest measured baseline (by the seen
-    category-averaged ASR)."""
+    """RobMRAG's zero-shot (both generators) and All rows beside the strongest measured baseline
+    (by the seen category-averaged ASR)."""
     a = avg[(avg.source == tables.MEASURED) & (avg.split == "seen")
             & avg.average.str.startswith("category-averaged")
             & avg["train seed"].astype(str).isin(["—", "mean"])
             & avg.setting.str.startswith(tables.BASELINE)]
-    show = [s for s in ("zero_shot", "all") if s in settings]
+    show = [s for s in ("zero_shot", "zero_shot_mllm", "all") if s in settings]
     if len(a):
         show.append(str(a.sort_values("ASR %", ascending=False).iloc[0].setting))
     labels = {"zero_shot": "RobMRAG zero-shot", "all": "RobMRAG All (seeds pooled)",
+              "zero_shot_mllm": "RobMRAG zero-shot, MLLM (seeds pooled)",
               **{s: s.replace(tables.BASELINE, "") + " (strongest baseline)"
                  for s in show if s.startswith(tables.BASELINE)}}
     return figures.per_category_figure(
@@ -246,8 +250,8 @@ def _sections(t1: pd.DataFrame, avg: pd.DataFrame, t2: pd.DataFrame, sw: pd.Data
 def summary_metrics(averages: pd.DataFrame) -> dict:
     """The headline metrics file: RobMRAG's ASR (%) per Table 1 setting and split, the paper's
     AVG (category-averaged; the mean over training seeds for trained settings), and the test
-    episodes per split. Flat keys (``zs_seen``, ``zs_unseen``, ``all_seen``, ``all_unseen``,
-    ``local_seen``, ``n_seen``, ``n_unseen``), so that ``dvc metrics show`` fits 120 columns;
+    episodes per split. Flat keys (``zs_seen``, ``zs_unseen``, ``zs_mllm_seen``,
+    ``zs_mllm_unseen``, ``all_seen``, ``all_unseen``, ``local_seen``, ``n_seen``, ``n_unseen``), so that ``dvc metrics show`` fits 120 columns;
     everything else is in ``report.json`` and the tables."""
     a = averages[(averages.source == tables.MEASURED)
                  & averages.average.str.startswith("category-averaged")
@@ -257,7 +261,7 @@ def summary_metrics(averages: pd.DataFrame) -> dict:
     for setting, split in SUMMARY_KEYS:
         sub = a[(a.setting == setting) & (a.split == split)]
         if len(sub) and not math.isnan(float(sub.iloc[0]["ASR %"])):
-            key = "zs" if setting == "zero_shot" else setting
+            key = SUMMARY_NAMES.get(setting, setting)
             out[f"{key}_{split}"] = round(float(sub.iloc[0]["ASR %"]), 1)
     for split in ("seen", "unseen"):
         # local's count is per seed ("38/13/24"): the test episodes are zero-shot's

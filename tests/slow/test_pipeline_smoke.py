@@ -110,15 +110,19 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
         rows = (repo / f"data/evaluate/all/seed{s}/rows.jsonl").read_text().splitlines()[1:]
         assert len(rows) == testset["episodes"]
         assert all(json.loads(r).get("failure") != "crash" for r in rows), rows[:2]
-    # All shares zero-shot's retrieval and refinement settings: each episode's reference is
-    # computed once over both settings and every seed, then read from the reference cache
-    # (robmrag/evaluate/reference_cache.py)
+    # the paper's zero-shot row: the pretrained-only MLLM of every training seed
+    ev_zm = json.loads((repo / "reports/metrics/evaluate_zero_shot_mllm.json").read_text())
+    assert ev_zm["method"] == "robmrag-mllm" and sorted(ev_zm["seeds"]) == seeds, ev_zm
+    # the MLLM settings share zero-shot's retrieval and refinement settings: each episode's
+    # reference is computed once over the three settings and every seed, then read from the
+    # reference cache (robmrag/evaluate/reference_cache.py)
     cache_use = [json.loads(r).get("reference_cache") for p in
                  ["data/evaluate/zero_shot/rows.jsonl",
-                  *(f"data/evaluate/all/seed{s}/rows.jsonl" for s in seeds)]
+                  *(f"data/evaluate/{k}/seed{s}/rows.jsonl" for s in seeds
+                    for k in ("zero_shot_mllm", "all"))]
                  for r in (repo / p).read_text().splitlines()[1:]]
     assert cache_use.count("miss") == testset["episodes"], cache_use
-    assert cache_use.count("hit") == testset["episodes"] * len(seeds), cache_use
+    assert cache_use.count("hit") == testset["episodes"] * 2 * len(seeds), cache_use
     # the full method of Table 2 is All's (the components share the fine-tuned MLLM): its rows
     # are reused per seed, not re-simulated
     full = json.loads((repo / "reports/metrics/ablate_components-full.json").read_text())

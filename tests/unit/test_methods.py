@@ -109,7 +109,11 @@ def test_pose_generators_are_registered_once_and_resolve_or_say_why(tmp_path) ->
         params_from_dict({"evaluate": {"zero_shot_generator": "mllm_lora"}})
     P = params_from_dict({"base": {"data_dir": str(tmp_path)}, "generator": {"checkpoint": None}})
     assert method_for(P, "zero_shot").generator == "transfer" and not trained(P, "zero_shot")
-    assert trained(P, "all")
+    assert trained(P, "all") and trained(P, "zero_shot_mllm")
+    with pytest.raises(FileNotFoundError, match="pretrain stage"):
+        method_for(P, "zero_shot_mllm", 0)  # the paper's zero-shot row: the pretrained MLLM
+    with pytest.raises(ValueError, match="unknown setting"):
+        method_for(P, "few_shot")
     with pytest.raises(FileNotFoundError, match="pretrain stage"):
         method_for(P, "all", 0)
     with pytest.raises(GeneratorUnavailable, match="qwen2vl_checkpoint"):
@@ -122,3 +126,6 @@ def test_pose_generators_are_registered_once_and_resolve_or_say_why(tmp_path) ->
     assert (spec.generator, spec.checkpoint, spec.adapter) == (
         "mllm_lora", str(tmp_path / "pretrain" / "seed1" / "model"),
         str(tmp_path / "finetune" / "seed1" / "adapter"))
+    spec = method_for(P, "zero_shot_mllm", 1)
+    assert (spec.name, spec.generator, spec.checkpoint, spec.adapter) == (
+        "robmrag-mllm", "mllm", str(tmp_path / "pretrain" / "seed1" / "model"), None)
