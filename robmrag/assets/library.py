@@ -241,7 +241,6 @@ def build_library(
     out.mkdir(parents=True, exist_ok=True)
     counts = _counts(instances_per_category)
     rows = []
-    report: list[dict] = []  # the folder scan's rows (a PartNet-Mobility root only)
     if source == "procedural":
         for cat in all_categories():
             plan = family_plan(cat.name, counts[cat.name], split, train_fraction, seed)
@@ -257,6 +256,8 @@ def build_library(
             raise ConfigError("partnet_root", "a folder of PartNet-Mobility assets (<id>/meta.json)", got=partnet_root)
         wanted = [c for c, n in counts.items() if n > 0]
         found, report, released = scan_partnet(partnet_root, wanted, split)
+        if report_rows is not None:  # before any check raises: the caller reports them
+            report_rows.extend(report)
         check_partial(partnet_root, wanted, found)
         for cat in all_categories():
             infos = sorted(found.get(cat.name, []), key=lambda a: (len(a.instance_id), a.instance_id))
@@ -269,8 +270,6 @@ def build_library(
     df = pd.DataFrame(rows, columns=COLUMNS)
     if write_index:
         df.to_csv(out / INDEX_FILE, index=False, lineterminator="\n")
-    if report_rows is not None:
-        report_rows.extend(report)
     return df
 
 

@@ -64,11 +64,14 @@ def test_a_partial_library_says_what_it_lacks_before_writing(tmp_path: Path) -> 
     _library(tmp_path / "pm")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        folders: list[dict] = []
         with pytest.raises(AssetError, match=r"found \['Safe', 'Microwave'\], lacking \['Door'.*"
                                              r"assets.categories: \[Safe, Microwave\]"):
             build_library(tmp_path / "lib", 8, seed=0, source="partnet-mobility",
-                          partnet_root=tmp_path / "pm")
+                          partnet_root=tmp_path / "pm", report_rows=folders)
         assert not (tmp_path / "lib" / INDEX_FILE).exists()
+        # the folder scan still reaches the caller (the assets stage writes it as its report)
+        assert {r["status"] for r in folders} == {"loaded", "skipped"}
         df = build_library(tmp_path / "lib", {"Safe": 8, "Microwave": 8}, seed=0,
                            source="partnet-mobility", partnet_root=tmp_path / "pm",
                            split="fraction")
