@@ -3,12 +3,13 @@
 # repository root there as `bash scripts/gpu_slice.sh CALL` with CALL 1, 2 or 3. Each call packs
 # its JSON and logs into one $OUT/callCALL.tar.gz (a call brings back at most 8 files); the
 # slice's data stays in .slice/ (ignored), which the warm machine keeps for the next call.
-#   1: carry .gl .devwheels/a: `robmrag bench sim` on 16 workers, the paper profile's assets and
-#      test set, then the KB's simulated trials (the kb stage stops at its features, whose
-#      encoders come in call 2; every finished trial is in its log)
+#   1: carry .gl .devwheels/a: (LORA=1, carry .devwheels/p too: call 3's LoRA run first)
+#      `robmrag bench sim` on 16 workers (BENCH_N=0: not), the paper
+#      profile's assets and test set, then the KB's simulated trials (the kb stage stops at its
+#      features, whose encoders come in call 2; every finished trial is in its log)
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
-#      come)
+#      come); with LORA=1 (carry .devwheels/p too) then call 3's LoRA run
 #   3: carry .devwheels/p: the evaluation resumes whatever call 2 left, then LoRA at Qwen2-VL's
 #      2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0, `robmrag bench scaling`
 #      on 1..16 workers
@@ -29,11 +30,15 @@ OVR=(base.data_dir=.slice "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
      "encoders.text={name: wordllama, device: cpu}" "serve.mode=${SERVE_MODE:-service}")
 slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$2" "${OVR[@]}" \
   2>&1 | tee -a "$OUT/slice_call$call.log"; }
+lora() { timeout "$1" python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b \
+  --steps 10 --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"; }
 case $call in
   1)
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
-    timeout 120 python3 -m robmrag.cli bench sim --workers 16 --n ${BENCH_N:-2} --fresh 2 2>&1 \
-      | tee "$OUT/bench_sim.log"
+    # LORA=1 (carry .devwheels/p too): LoRA at 2B / 7B size first, instead of in call 3
+    [ "${LORA:-0}" = 1 ] && lora "${LORA_SECONDS:-240}"
+    [ "${BENCH_N:-2}" -gt 0 ] && timeout 120 python3 -m robmrag.cli bench sim --workers 16 \
+      --n "${BENCH_N:-2}" --fresh 2 2>&1 | tee "$OUT/bench_sim.log"
     slice 200 assets,testset
     slice "${KB_SECONDS:-270}" kb
     ;;
@@ -43,12 +48,13 @@ case $call in
     (python3 -c "from robmrag.refine.render import compare_backends as c; print(c(2000, 64, 64))" \
       > "$OUT/gsplat_compile.log" 2>&1 &)
     slice "${EVAL_SECONDS:-520}" kb,evaluate
+    cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
+    [ "${LORA:-0}" = 1 ] && lora "${LORA_SECONDS:-240}"
     ;;
   3)
     slice 200 evaluate
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
-    timeout 300 python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b --steps 10 \
-      --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"
+    lora 300
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
       --n "$SCALING_N" --workers-list 1 2 4 8 16 --figure "$OUT/sim_scaling_gpu.png" --metrics "$OUT/bench_scaling_gpu.json" 2>&1 \
       | tee "$OUT/bench_scaling.log"
