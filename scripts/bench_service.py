@@ -69,9 +69,13 @@ def main(argv: list[str] | None = None) -> None:
     enc = P.encoders.as_dict()
     cores = os.cpu_count() or 1
     ctx = mp.get_context("spawn")
+    import torch
+
     res: dict = {"what": "image + dense query features of single observations, per worker",
                  "workers": args.workers, "queries_per_worker": args.queries,
                  "machine": platform.machine(), "cpu_count": cores,
+                 "hardware": torch.cuda.get_device_name(0) if torch.cuda.is_available()
+                 else "cpu", "torch": torch.__version__, "params": str(args.params),
                  "encoders": {k: enc[k] for k in ("image", "dense")}}
     threads = max(1, cores // args.workers)
     with ctx.Pool(args.workers) as pool:

@@ -570,14 +570,14 @@ def failure_table(settings: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
         if rows is None or not len(rows) or "failure" not in rows:
             continue
         parts = seed_parts(rows)
-        shares: dict[str, list[float]] = {}
-        for _, r in parts:
-            vc = r.failure.fillna("success").value_counts()
-            for k in set(vc.index) | set(shares):
-                shares.setdefault(str(k), []).append(100.0 * float(vc.get(k, 0)) / len(r))
+        counts = [r.failure.fillna("success").astype(str).value_counts() for _, r in parts]
+        outcomes = set().union(*(set(vc.index) for vc in counts))
         rec = {"setting": setting, "n": _n_runs([len(r) for _, r in parts]),
                "seeds": len(parts) if parts[0][0] is not None else "—"}
-        rec.update({k: _mean(v) for k, v in shares.items()})
+        # every seed's share of every outcome, 0 where that seed had none of it
+        rec.update({k: _mean([100.0 * float(vc.get(k, 0)) / len(r)
+                              for vc, (_, r) in zip(counts, parts, strict=True)])
+                    for k in outcomes})
         recs.append(rec)
     df = pd.DataFrame(recs)
     cols = ["setting", "n", "seeds"] + [c for c in order if c in df] + sorted(

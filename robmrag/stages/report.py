@@ -39,12 +39,13 @@ PLOTS = Path("plots")
 SUMMARY_PATH = Path("metrics/summary.json")
 #: The settings of the headline metrics (:func:`summary_metrics`), RobMRAG's rows of Table 1,
 #: and the (setting, split) pairs it reports (the paper's Local row is the seen split's).
-SUMMARY_SETTINGS = ("zero_shot", "zero_shot_mllm", "all", "local")
-SUMMARY_KEYS = (("zero_shot", "seen"), ("zero_shot", "unseen"), ("zero_shot_mllm", "seen"),
-                ("zero_shot_mllm", "unseen"), ("all", "seen"), ("all", "unseen"),
-                ("local", "seen"))
+#: (The MLLM zero-shot row is in Table 1 and ``report.json``, not here: ``dvc metrics show``
+#: stays within 120 columns.)
+SUMMARY_SETTINGS = ("zero_shot", "all", "local")
+SUMMARY_KEYS = (("zero_shot", "seen"), ("zero_shot", "unseen"), ("all", "seen"),
+                ("all", "unseen"), ("local", "seen"))
 #: The short key of each setting in ``summary.json``.
-SUMMARY_NAMES = {"zero_shot": "zs", "zero_shot_mllm": "zs_mllm"}
+SUMMARY_NAMES = {"zero_shot": "zs"}
 #: The figure this stage writes (left out of the qualitative figures).
 SWEEP_FIGURE = FIGURES / "ablation_topn_k.png"
 #: Qualitative figures of other stages, in report order (others follow by name).
@@ -250,8 +251,8 @@ def _sections(t1: pd.DataFrame, avg: pd.DataFrame, t2: pd.DataFrame, sw: pd.Data
 def summary_metrics(averages: pd.DataFrame) -> dict:
     """The headline metrics file: RobMRAG's ASR (%) per Table 1 setting and split, the paper's
     AVG (category-averaged; the mean over training seeds for trained settings), and the test
-    episodes per split. Flat keys (``zs_seen``, ``zs_unseen``, ``zs_mllm_seen``,
-    ``zs_mllm_unseen``, ``all_seen``, ``all_unseen``, ``local_seen``, ``n_seen``, ``n_unseen``), so that ``dvc metrics show`` fits 120 columns;
+    episodes per split. Flat keys (``zs_seen``, ``zs_unseen``, ``all_seen``, ``all_unseen``,
+    ``local_seen``, ``n_seen``, ``n_unseen``), so that ``dvc metrics show`` fits 120 columns;
     everything else is in ``report.json`` and the tables."""
     a = averages[(averages.source == tables.MEASURED)
                  & averages.average.str.startswith("category-averaged")

@@ -95,6 +95,18 @@ def test_outcome_tables_give_each_seeds_n_when_they_differ() -> None:
     assert mean["n episodes"] == "4/2" and mean["n categories"] == 1
 
 
+def test_failure_shares_average_every_seed_with_zero_where_an_outcome_is_absent() -> None:
+    """An outcome that only one seed has counts 0 for the others: the shares still sum to 100
+    (they did not when a reason first seen in a later seed was averaged over that seed alone)."""
+    cats = category_names()
+    a = _rows({cats[0]: 4}, {cats[0]: 0.0}).assign(train_seed=0, failure="bad_action")
+    b = _rows({cats[0]: 4}, {cats[0]: 0.0}).assign(train_seed=1, failure="off_object")
+    f = tables.failure_table({"zero_shot_mllm": pd.concat([a, b])}).iloc[0]
+    assert f["bad_action"] == pytest.approx(50.0) and f["off_object"] == pytest.approx(50.0)
+    shares = [v for k, v in f.items() if k not in ("setting", "n", "seeds")]
+    assert sum(shares) == pytest.approx(100.0)
+
+
 def test_paper_rows_are_separate_labelled_and_verbatim() -> None:
     paper = tables.load_paper(PAPER)
     rows = _all_categories()
