@@ -3,10 +3,10 @@
 # repository root there as `bash scripts/gpu_slice.sh CALL` with CALL 1, 2 or 3. Each call packs
 # its JSON and logs into one $OUT/callCALL.tar.gz (a call brings back at most 8 files); the
 # slice's data stays in .slice/ (ignored), which the warm machine keeps for the next call.
-#   1: carry .gl .devwheels/a: (LORA=1, carry .devwheels/p too: call 3's LoRA run first)
-#      `robmrag bench sim` on 16 workers (BENCH_N=0: not), the paper
-#      profile's assets and test set, then the KB's simulated trials (the kb stage stops at its
-#      features, whose encoders come in call 2; every finished trial is in its log)
+#   1: carry .gl .devwheels/a: with LORA=1 (carry .devwheels/p too) call 3's LoRA run first;
+#      `robmrag bench sim` on 16 workers (BENCH_N=0: not); the paper profile's assets and test
+#      set, then the KB's simulated trials (the kb stage stops at its features, whose encoders
+#      come in call 2; every finished trial is in its log)
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
 #      come); with LORA=1 (carry .devwheels/p too) then call 3's LoRA run
@@ -56,8 +56,8 @@ case $call in
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
     lora 300
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
-      --n "$SCALING_N" --workers-list 1 2 4 8 16 --figure "$OUT/sim_scaling_gpu.png" --metrics "$OUT/bench_scaling_gpu.json" 2>&1 \
-      | tee "$OUT/bench_scaling.log"
+      --n "$SCALING_N" --workers-list 1 2 4 8 16 --figure "$OUT/sim_scaling_gpu.png" \
+      --metrics "$OUT/bench_scaling_gpu.json" 2>&1 | tee "$OUT/bench_scaling.log"
     ;;
 esac
 cp .slice/call*.json "$OUT/" 2>/dev/null
