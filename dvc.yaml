@@ -183,17 +183,27 @@ stages:
       - robmrag/retrieval
       - robmrag/refine
       - robmrag/encoders
+      - robmrag/evaluate
+      - robmrag/parallel.py
+      - robmrag/runlog.py
       - robmrag/progress.py
       - robmrag/plotting.py
       - robmrag/config.py
     params:
       - base
+      - scene
+      - camera
+      - episodes
+      - rollout
+      - encoders
       - retrieval
       - generator
       - finetune
     outs:
       - ${base.data_dir}/finetune
       - ${base.reports_dir}/figures/finetune_losses.png:
+          cache: false
+      - ${base.reports_dir}/figures/finetune_validation.png:
           cache: false
       - ${base.reports_dir}/metrics/finetune.json:
           cache: false
@@ -427,6 +437,11 @@ stages:
       - ${base.data_dir}/ablate
       - ${base.data_dir}/baselines
       - ${base.data_dir}/testset/episodes.jsonl
+      - robmrag/encoders
+      - robmrag/kb
+      - robmrag/retrieval
+      - robmrag/parallel.py
+      - robmrag/progress.py
       - robmrag/refine
       - robmrag/report
       - robmrag/stages/report.py
@@ -442,6 +457,8 @@ stages:
       - ${base.reports_dir}/figures/kb_browser.png
       - ${base.reports_dir}/figures/pretrain_loss.png
       - ${base.reports_dir}/figures/finetune_losses.png
+      - ${base.reports_dir}/figures/finetune_validation.png
+      - ${base.data_dir}/finetune
     params:
       - base
       - ablate

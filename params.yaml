@@ -186,11 +186,16 @@ generator:
   decoding: answer_format
 
 # Generic pretraining of the embedded model on the KB's train sim records: object naming and point
-# affordance questions, never a pose (data rules: robmrag/generate/datasets.py). Small: the xs model;
+# affordance questions, never a pose (data rules: robmrag/generate/datasets.py). vision: the image side,
+# effnet-lite0 (packaged ImageNet weights, frozen, behind a trained projector) or qwen2vl (random ViT);
+# validation_instances_per_category: train instances held out of both trainings, on which the
+# finetune stage validates the MLLM against the transfer generator (robmrag/generate/validation.py). Small: the xs model;
 # pretrain + finetune take about 5 minutes on 2 idle CPU cores.
 pretrain:
   model_size: xs
   image_side: 112
+  vision: effnet-lite0
+  validation_instances_per_category: 1
   vocab_size: 2048
   corpus_prompts: 200
   naming_per_record: 1
@@ -207,8 +212,8 @@ pretrain:
   max_grad_norm: 1.0
   log_every: 1
 
-# LoRA fine-tuning, L = L_MLM + lambda1 L_point + lambda2 L_dir, on one sample per train sim record
-# (its best other-instance reference, as retrieved at test time). The embedded model needs LoRA on
+# LoRA fine-tuning, L = L_MLM + lambda1 L_point + lambda2 L_dir, on references_per_target samples per
+# train sim record (its best other-instance references, as retrieved at test time). The embedded model needs LoRA on
 # its MLP and lm_head too (EMBEDDED_LORA_TARGETS: its random frozen output layer bounds the logits
 # of attention-only adapters); a real Qwen2-VL would use [q_proj, k_proj, v_proj, o_proj].
 finetune:
@@ -229,7 +234,7 @@ finetune:
   template_weight: 1.0
   pose_head_hidden: 256
   log_every: 1
-  references_per_target: 1
+  references_per_target: 3
   same_instance_fallback: false
   # the ManipLLM-style adapter (no reference in its prompts): the same steps as the adapter above
   no_reference_steps: 900

@@ -227,7 +227,7 @@ STAGE_SECTIONS: dict[str, list[str]] = {
     "kb": ["base", "assets", *SIM_SECTIONS, "encoders", "kb"],
     "split": ["base", "assets", "encoders", "kb", "retrieval", "testset"],
     "pretrain": ["base", "generator", "pretrain"],
-    "finetune": ["base", "retrieval", "generator", "finetune"],
+    "finetune": ["base", *SIM_SECTIONS, "encoders", "retrieval", "generator", "finetune"],
     "evaluate": ["base", *SIM_SECTIONS, "encoders", "retrieval", "refine", "generator",
                  "evaluate", "serve"],
     "learn": ["base", *SIM_SECTIONS, "baselines"],

@@ -8,11 +8,14 @@ reproduce the bits of one run; reports give the mean and the spread over the see
   Qwen2-VL-class checkpoint, used as is for every seed), else the pretrain stage's
   ``<data_dir>/pretrain/seed<s>/model``;
 - its LoRA adapter and pose head: ``generator.adapter`` when given, else the finetune stage's
-  ``<data_dir>/finetune/seed<s>/adapter``.
+  ``<data_dir>/finetune/seed<s>/adapter``;
+- the train instances held out of both trainings to validate the MLLM on: the pretrain stage's
+  ``<data_dir>/pretrain/validation.json`` (:func:`validation_split`).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -57,3 +60,33 @@ def adapter(P: Any, seed: int, what: str = "the MLLM") -> Path:
         raise FileNotFoundError(f"{what}: no fine-tuned adapter of training seed {seed} at {p}: "
                                 "run the finetune stage first (dvc repro finetune)")
     return p
+
+
+#: The held-out validation instances, written by the pretrain stage.
+VALIDATION_FILE = "validation.json"
+
+
+def validation_split_path(P: Any) -> Path:
+    """``<data_dir>/pretrain/validation.json``."""
+    return Path(P.base.data_dir) / "pretrain" / VALIDATION_FILE
+
+
+def write_validation_split(P: Any, instances: list[str], rule: dict[str, Any]) -> Path:
+    """Record the held-out validation instances (and the rule that drew them)."""
+    path = validation_split_path(P)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"instances": list(instances), **rule}, indent=1) + "\n")
+    return path
+
+
+def validation_split(P: Any) -> list[str]:
+    """The instance keys the pretrain stage held out (``[]`` when none were).
+
+    Raises:
+        FileNotFoundError: The pretrain stage has not run (no ``validation.json``).
+    """
+    path = validation_split_path(P)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is missing: run the pretrain stage first (dvc repro "
+                                "pretrain); it records the held-out validation instances")
+    return list(json.loads(path.read_text())["instances"])

@@ -31,6 +31,9 @@ DTYPES = ("auto", "float32", "bfloat16", "float16")
 #: Sizes of the embedded model (the keys of :data:`robmrag.generate.embedded.SIZES`; repeated
 #: here so that validating params does not import torch).
 EMBEDDED_SIZES = ("xs", "s", "m")
+#: The embedded model's vision towers (the keys of robmrag.generate.vision.VISION_TOWERS; kept
+#: here so that validating params needs no torch).
+VISION_TOWER_NAMES = ("effnet-lite0", "qwen2vl")
 
 
 def _int_at_least(key: str, v: object, minimum: int) -> None:
@@ -191,8 +194,9 @@ class GeneratorConfig:
 class PretrainConfig:
     """The generic stage of the embedded model: it learns images and words, never poses.
 
-    Every parameter of the MLLM trains (vision tower, merger, language model); the pose head
-    does not. The loss is the token cross-entropy of the answer (and its ``<|im_end|>``).
+    Every parameter of the MLLM trains (vision tower or its projector, merger, language model)
+    but a pretrained vision backbone, which stays frozen; the pose head does not. The loss is
+    the token cross-entropy of the answer (and its ``<|im_end|>``).
     The ``pretrain`` stage also builds the embedded model (``model_size`` ... ``corpus_prompts``)
     and its data from the KB's simulation records (``naming_per_record`` ... ``neg_min_dist``;
     exact rules in :func:`robmrag.generate.datasets.pretrain_examples`).
@@ -222,6 +226,13 @@ class PretrainConfig:
         pos_depth_tol: ... and within this depth (metres) of the contact's depth (same
             surface); 0 turns the depth test off.
         neg_min_dist: Negatives lie at least this far from the contact (fraction of the side).
+        vision: The embedded model's vision tower (a name of
+            :data:`robmrag.generate.vision.VISION_TOWERS`): ``effnet-lite0``, the packaged
+            ImageNet EfficientNet-Lite0 kept frozen behind a trained MLP projector (LLaVA-style),
+            or ``qwen2vl``, Qwen2-VL's own ViT from random weights.
+        validation_instances_per_category: Train instances per seen category held out of
+            pretraining and fine-tuning, to validate the fine-tuned MLLM on against the transfer
+            generator (:func:`robmrag.generate.datasets.validation_instances`; 0: none).
     """
 
     steps: int = 200
@@ -242,6 +253,8 @@ class PretrainConfig:
     pos_radius: float = 0.02
     pos_depth_tol: float = 0.03
     neg_min_dist: float = 0.2
+    vision: str = "effnet-lite0"
+    validation_instances_per_category: int = 1
 
     def __post_init__(self) -> None:
         """Validate the fields."""
@@ -272,6 +285,11 @@ class PretrainConfig:
         _number_in("pretrain.pos_radius", self.pos_radius, 0.0, 0.5, lo_open=True)
         _number_in("pretrain.pos_depth_tol", self.pos_depth_tol, 0.0, 1e3)
         _number_in("pretrain.neg_min_dist", self.neg_min_dist, 0.0, 1.5, lo_open=True)
+        _int_at_least("pretrain.validation_instances_per_category",
+                      self.validation_instances_per_category, 0)
+        if self.vision not in VISION_TOWER_NAMES:
+            raise ConfigError("pretrain.vision", "one of " + ", ".join(VISION_TOWER_NAMES),
+                              got=self.vision)
 
 
 @dataclass(frozen=True)

@@ -53,12 +53,19 @@ it). Per record, on its clean observation image ``obs``:
 
 With ``same_instance_fallback`` (the tiny profile only: one train instance per category) a target
 without another-instance candidate takes the best record of its own instance, or itself.
+
+**Validation split** (:func:`validation_instances`, drawn by the pretrain stage): per category,
+``pretrain.validation_instances_per_category`` whole train instances (where at least two others
+remain) are held out of both trainings: their records are no pretraining question, no
+fine-tuning target and no fine-tuning reference. With ``validation=True``,
+:func:`finetune_examples` gives instead one sample per held-out record (its best reference of a
+training instance), which :mod:`robmrag.generate.validation` answers and replays.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -402,7 +409,8 @@ def no_reference_examples(kb: Any, records: Sequence[Any]) -> list[PoseExample]:
 
 
 def finetune_examples(kb: Any, records: Sequence[Any], retrieval: Any, cfg: FinetuneConfig,
-                      progress: Any = None) -> FinetuneData:
+                      progress: Any = None, held_out: Collection[str] = (),
+                      validation: bool = False) -> FinetuneData:
     """The fine-tuning samples of ``records`` (module docstring for the exact rules).
 
     Args:
@@ -412,10 +420,16 @@ def finetune_examples(kb: Any, records: Sequence[Any], retrieval: Any, cfg: Fine
             ``use_imd``, ``imd_mask_fraction``, ``imd_reduce``).
         cfg: The settings (``references_per_target``, ``same_instance_fallback``).
         progress: A :class:`robmrag.progress.Progress` updated once per target, optional.
+        held_out: Instance keys (:func:`instance_key`) held out for validation: their records
+            are never a reference, and a target only with ``validation``.
+        validation: Build the validation samples instead: the held-out records are the targets
+            (one sample each, their best reference of a training instance).
 
     Returns:
         The samples, target by target in record order, best reference first.
     """
+    held = set(held_out)
+    per_target = 1 if validation else cfg.references_per_target
     recs = [r for r in records if r.has_3d and r.intrinsics is not None]
     feats = _StoredFeatures(kb, recs, retrieval)
     examples: list[PoseExample] = []
@@ -425,14 +439,17 @@ def finetune_examples(kb: Any, records: Sequence[Any], retrieval: Any, cfg: Fine
     for j, r in enumerate(recs):
         by_name.setdefault(r.object_name, []).append(j)
     for t, tgt in enumerate(recs):
-        same_name = [j for j in by_name[tgt.object_name] if j != t]
+        if (instance_key(tgt) in held) != validation:
+            continue
+        same_name = [j for j in by_name[tgt.object_name]
+                     if j != t and instance_key(recs[j]) not in held]
         cands = [j for j in same_name if recs[j].instance_id != tgt.instance_id]
         fallback = False
         if not cands and cfg.same_instance_fallback:
             cands, fallback = (same_name or [t]), True
         if not cands:
             dropped.append(tgt.record_id)
-        ranked = feats.rank(t, cands)[: cfg.references_per_target] if cands else []
+        ranked = feats.rank(t, cands)[:per_target] if cands else []
         for k, (j, imd, cos) in enumerate(ranked):
             ref = recs[j]
             examples.append(PoseExample(
@@ -444,6 +461,38 @@ def finetune_examples(kb: Any, records: Sequence[Any], retrieval: Any, cfg: Fine
         if progress is not None:
             progress.update()
     return FinetuneData(examples, picks, dropped)
+
+
+def instance_key(record: Any) -> str:
+    """``<category>/<instance_id>`` of a record (the unit a validation split holds out)."""
+    return f"{record.category}/{record.instance_id}"
+
+
+def validation_instances(records: Sequence[Any], per_category: int, seed: int) -> list[str]:
+    """Train instances held out of the MLLM's training, to validate it on (their records).
+
+    Per category, ``per_category`` instances drawn with ``seed`` among those that have a
+    fine-tuning record, and only where at least two other instances remain (each held-out target
+    then has a reference of another training instance, and training keeps another-instance
+    pairs). Deterministic in the records' instance keys and ``seed``.
+
+    Returns:
+        Sorted instance keys (:func:`instance_key`).
+    """
+    if per_category <= 0:
+        return []
+    by_cat: dict[str, set[str]] = {}
+    for r in records:
+        if r.has_3d and r.intrinsics is not None:
+            by_cat.setdefault(r.category, set()).add(instance_key(r))
+    rng = np.random.default_rng(seed)
+    out: list[str] = []
+    for cat in sorted(by_cat):
+        keys = sorted(by_cat[cat])
+        if len(keys) < per_category + 2:
+            continue
+        out += [keys[i] for i in sorted(rng.choice(len(keys), per_category, replace=False))]
+    return sorted(out)
 
 
 def load_library_index(data_dir: str | Path) -> Any:
@@ -460,10 +509,12 @@ __all__ = [
     "affordance_pools",
     "episode_instance_keys",
     "finetune_examples",
+    "instance_key",
     "load_library_index",
     "pose_input",
     "pretrain_examples",
     "pretrain_summary",
     "record_questions",
     "train_sim_records",
+    "validation_instances",
 ]

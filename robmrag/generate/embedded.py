@@ -20,7 +20,9 @@ Pieces:
   before the answer; causal attention makes it a function of the images and the prompt only)
   predicting the normalised contact ``(row, col)`` (sigmoid) and unit up / forward directions;
   saved as ``pose_head.pt``;
-- :func:`build_embedded`: all of the above into one checkpoint folder.
+- :func:`build_embedded`: all of the above into one checkpoint folder, with the stock vision
+  tower or a pretrained one (:mod:`robmrag.generate.vision`: frozen EfficientNet-Lite0 behind a
+  trained projector, the pipeline's default).
 
 Images are resized to ``image_side`` x ``image_side`` (a multiple of 28: patch 14, merge 2);
 112 gives 16 visual tokens per image.
@@ -440,7 +442,8 @@ def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:
 
 def build_embedded(out_dir: str | Path | None = None, size: str = "xs", image_side: int = 112,
                    corpus_texts: Sequence[str] | None = None, vocab_size: int = 2048,
-                   pose_head_hidden: int = 256, seed: int = 0, **overrides: int) -> MLLMBundle:
+                   pose_head_hidden: int = 256, seed: int = 0, vision: str = "qwen2vl",
+                   **overrides: int) -> MLLMBundle:
     """Build (and optionally save) the embedded small MLLM with a fresh tokenizer and pose head.
 
     Args:
@@ -453,12 +456,16 @@ def build_embedded(out_dir: str | Path | None = None, size: str = "xs", image_si
         vocab_size: Largest tokenizer vocabulary.
         pose_head_hidden: Width of the pose head.
         seed: Seed of the weights and the corpus.
+        vision: The vision tower (:data:`robmrag.generate.vision.VISION_TOWERS`): ``qwen2vl``
+            (the stock ViT, random) or ``effnet-lite0`` (pretrained, frozen, with a projector
+            drawn from ``seed``).
         **overrides: Size overrides (see :func:`build_small_qwen2vl`).
 
     Returns:
         The bundle (model, processor, pose head, image side).
     """
     from robmrag.generate.mllm import MLLMBundle
+    from robmrag.generate.vision import VISION_META_KEY, attach_vision_tower
 
     texts = list(corpus_texts) if corpus_texts is not None else default_corpus(seed=seed)
     tok = build_tokenizer(texts, None, vocab_size=vocab_size)
@@ -466,12 +473,14 @@ def build_embedded(out_dir: str | Path | None = None, size: str = "xs", image_si
                                      chat_template=CHAT_TEMPLATE)
     model = build_small_qwen2vl(size, tok, seed=seed, **overrides)
     with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed + 2)
+        attach_vision_tower(model, proc, vision)
         torch.manual_seed(seed + 1)
         head = PoseHead(text_hidden_size(model), pose_head_hidden)
     bundle = MLLMBundle(model=model, processor=proc, pose_head=head.eval(),
                         image_side=image_side,
                         meta={"kind": "embedded", "size": size, "seed": seed,
-                              "overrides": dict(overrides),
+                              "overrides": dict(overrides), VISION_META_KEY: vision,
                               "parameters": count_parameters(model)})
     if out_dir is not None:
         bundle.save(out_dir)

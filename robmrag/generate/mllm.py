@@ -203,14 +203,33 @@ class MLLMBundle:
         if isinstance(self.model, PeftModel):
             raise ValueError("this bundle holds a LoRA-wrapped model: save the adapter with "
                              "robmrag.generate.train.save_finetuned (or merge_and_unload first)")
+        from robmrag.generate.vision import save_tower
+
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        self.model.save_pretrained(str(out))
+        # a pretrained tower: its projector beside the model, its backbone stays in its package
+        state = save_tower(self.model, out)
+        self.model.save_pretrained(str(out), state_dict=state)
         self.processor.save_pretrained(str(out))
         if self.pose_head is not None:
             self.pose_head.save(out)
         write_meta(out, {**self.meta, "image_side": self.image_side})
         return out
+
+
+def _from_pretrained_quiet(cls: Any, path: str, kwargs: dict[str, Any], quiet: bool) -> Any:
+    """``cls.from_pretrained``; with ``quiet``, without the missing-weights report of the stock
+    vision tower that a pretrained tower replaces (:func:`robmrag.generate.vision.load_tower`)."""
+    from transformers.utils import logging as hf_logging
+
+    if not quiet:
+        return cls.from_pretrained(path, **kwargs)
+    level = hf_logging.get_verbosity()
+    hf_logging.set_verbosity_error()
+    try:
+        return cls.from_pretrained(path, **kwargs)
+    finally:
+        hf_logging.set_verbosity(level)
 
 
 def load_mllm(checkpoint: str | Path, adapter: str | Path | None = None, device: str = "auto",
@@ -241,9 +260,15 @@ def load_mllm(checkpoint: str | Path, adapter: str | Path | None = None, device:
     kwargs: dict[str, Any] = {"local_files_only": True, "dtype": dt}
     if attn_implementation is not None:
         kwargs["attn_implementation"] = attn_implementation
-    model = cls.from_pretrained(str(p), **kwargs).to(dev).eval()
-    processor = load_processor(p)
+    from robmrag.generate.vision import STOCK, VISION_META_KEY, load_tower
+
     meta = read_meta(p)
+    tower = meta.get(VISION_META_KEY, STOCK)
+    # a pretrained tower: the stock ViT's weights are absent by design (it is replaced below)
+    model = _from_pretrained_quiet(cls, str(p), kwargs, quiet=tower != STOCK).to(dev).eval()
+    processor = load_processor(p)
+    load_tower(model, processor, p, tower)
+    model.eval()
     head = PoseHead.load(p) if (p / POSE_HEAD_FILE).is_file() else None
     if adapter is not None:
         a = Path(adapter).expanduser()

@@ -67,6 +67,7 @@ from robmrag.generate.mllm import (
     model_inputs,
 )
 from robmrag.generate.prompt import GenerationInput, build_prompt
+from robmrag.generate.vision import freeze_frozen_parts
 from robmrag.sim.types import PoseAction
 
 #: Object-naming questions (one is drawn per example).
@@ -504,6 +505,7 @@ def pretrain(bundle: MLLMBundle, dataset: Sequence[QAExample | Mapping[str, Any]
     if bundle.pose_head is not None:
         bundle.pose_head.requires_grad_(False)
     model.requires_grad_(True)
+    freeze_frozen_parts(model)  # a pretrained vision backbone stays as it is
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg.warmup_steps))

@@ -626,6 +626,57 @@ def detectable_effect(t2: pd.DataFrame, sweeps: pd.DataFrame) -> dict[str, float
 
 
 # ----------------------------------------------------------------------------------- backends
+#: Labels of the generators of the finetune stage's validation (robmrag.generate.validation).
+VALIDATION_LABELS = {"transfer": "transfer generator (zero-shot row's)",
+                     "copy_reference": "reference pose copied",
+                     "mllm": "fine-tuned MLLM, parsed answer (All row's)",
+                     "mllm_head": "fine-tuned MLLM, pose head"}
+
+
+def validation_table(rows: pd.DataFrame, delta: float, n_boot: int = 1000) -> pd.DataFrame:
+    """The finetune stage's validation: each generator's contact error and simulated ASR on the
+    held-out train instances, and its paired difference against the transfer generator.
+
+    Args:
+        rows: ``<data_dir>/finetune/validation.jsonl`` rows.
+        delta: The success threshold.
+        n_boot: Bootstrap resamples (instance-clustered).
+
+    Returns:
+        One row per generator and training seed (the untrained ones once).
+    """
+    from robmrag.generate.validation import summarize
+
+    if not len(rows):
+        return pd.DataFrame()
+    s = summarize(rows, [delta], n_boot)
+    d = f"{delta:g}"
+    out = []
+
+    def add(gen: str, seed: str | None, m: dict[str, Any]) -> None:
+        r = m[f"success@{d}"]
+        p = s["paired"].get(gen if seed is None else f"{gen}@seed{seed}", {}).get(d)
+        out.append({
+            "generator": VALIDATION_LABELS.get(gen, gen), "seed": "" if seed is None else seed,
+            "n episodes": m["n"], "n instances": m["n_instances"],
+            "contact error (% of side)": math.nan if m["contact_err_mean"] is None
+            else 100.0 * m["contact_err_mean"], "no action": m["no_action"],
+            "ASR %": _pct(r["rate"]), "lo": _pct(r["lo"]), "hi": _pct(r["hi"]),
+            "vs transfer (pp)": math.nan if p is None else p["diff"],
+            "diff lo": math.nan if p is None else p["lo"],
+            "diff hi": math.nan if p is None else p["hi"],
+            "McNemar p": "" if p is None else f"{p['mcnemar_p']:.3f}"})
+
+    for g in ("transfer", "copy_reference"):
+        if g in s["generators"]:
+            add(g, None, s["generators"][g])
+    for seed, per in s["per_seed"].items():
+        for g in ("mllm", "mllm_head"):
+            if g in per:
+                add(g, seed, per[g])
+    return pd.DataFrame(out)
+
+
 def backends_table(sources: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """Every distinct backend (slot, description) and the runs that used it."""
     seen: dict[tuple[str, str], list[str]] = {}
@@ -649,7 +700,7 @@ def reference_sources(rows: pd.DataFrame) -> dict[str, int]:
 #: Columns shown as integers.
 INT_COLUMNS = frozenset({"n", "successes", "n categories", "n episodes", "n instances", "n seen",
                          "n unseen", "seeds",
-                         "episodes/category", "value", "pairs"})
+                         "episodes/category", "value", "pairs", "no action"})
 
 
 def _fmt(df: pd.DataFrame, digits: int = 1) -> pd.DataFrame:

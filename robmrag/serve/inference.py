@@ -191,12 +191,16 @@ class ServiceClient:
                     raise
                 time.sleep(0.2)
 
-    def _request(self, msg: tuple) -> Any:
+    def _request(self, msg: tuple, retry: bool = True) -> Any:
+        """Send ``msg`` and return the answer; on a broken connection, reconnect (waiting for a
+        restart) and send it once more, unless ``retry`` is false (a stop request: nothing
+        restarts a service that is being closed)."""
         with self._lock:
-            for attempt in (0, 1):
+            for attempt in ((0, 1) if retry else (1,)):
                 try:
                     if self._conn is None or self._pid != os.getpid():
-                        self._conn = self._connect(self.RECONNECT_S if attempt else 0.0)
+                        wait = self.RECONNECT_S if attempt and retry else 0.0
+                        self._conn = self._connect(wait)
                         self._pid = os.getpid()
                     self._conn.send(msg)
                     status, value = self._conn.recv()
@@ -337,7 +341,7 @@ class InferenceService:
         self._watcher.join(5)
         if self.process.is_alive():
             try:
-                self._client._request(("stop",))
+                self._client._request(("stop",), retry=False)
             except (OSError, EOFError, ServiceError):
                 pass
             self.process.join(10)

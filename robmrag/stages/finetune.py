@@ -1,7 +1,8 @@
 """The ``finetune`` stage: LoRA fine-tuning of the pretrained MLLM with ``L = L_MLM + L_pose``.
 
-1. The training data: for every train simulation record of the KB as the target, its best
-   retrieved reference of the same object name from another instance, drawn and prompted as at
+1. The training data: for every train simulation record of the KB as the target (but those of
+   the held-out validation instances), its ``references_per_target`` best retrieved references
+   of the same object name from another training instance, drawn and prompted as at
    test time (:func:`robmrag.generate.datasets.finetune_examples`; the exact rules, including the
    skipped refinement, are in that module's docstring).
 2. The model: the pretrained model of each training seed (``<data_dir>/pretrain/seed<s>/model``,
@@ -11,11 +12,18 @@
 3. Each adapter and pose head is saved to ``<data_dir>/finetune/seed<s>/adapter``
    (:func:`robmrag.generate.train.save_finetuned`), loaded by ``load_mllm(<pretrained model>,
    adapter=<adapter>)`` (:mod:`robmrag.generate.checkpoints` resolves both).
+4. Validation (:func:`validate_finetuned`, :mod:`robmrag.generate.validation`): the records of
+   the train instances the pretrain stage held out of both trainings, each with its best
+   reference of a training instance, answered by every seed's MLLM (parsed answer and pose
+   head), the transfer generator and the copied reference; contact error and simulated success
+   (each action replayed in its record's episode), the MLLM paired against the transfer
+   generator.
 
-Writes ``<data_dir>/finetune/{references.jsonl, seed<s>/{adapter/, log.csv}}``,
+Writes ``<data_dir>/finetune/{references.jsonl, validation.jsonl, seed<s>/{adapter/, log.csv}}``,
 ``reports/metrics/finetune.json`` (times, peak RSS, final losses, sample counts, a train-set
-probe, per seed) and ``reports/figures/finetune_losses.png`` (the first seed's pretraining
-curve, ``L_MLM`` and ``L_pose`` with its two terms).
+probe, per seed; ``validation``), ``reports/figures/finetune_losses.png`` (the first seed's
+pretraining curve, ``L_MLM`` and ``L_pose`` with its two terms) and
+``reports/figures/finetune_validation.png``.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from robmrag.stages.pretrain import peak_rss_mib, training_records
 
 METRICS_PATH = Path("metrics/finetune.json")
 FIGURE_PATH = Path("figures/finetune_losses.png")
+VALIDATION_FIGURE = Path("figures/finetune_validation.png")
 #: Training samples the train-set probe answers greedily.
 PROBE_SAMPLES = 16
 
@@ -51,12 +60,14 @@ class FinetuneResult:
         metrics: The metrics written to ``reports/metrics/finetune.json``.
         adapter_dir: The adapter folder.
         figure_path: The training-curve figure.
+        validation_figure: The held-out validation figure (contact error, simulated success).
     """
 
     log: pd.DataFrame
     metrics: dict[str, Any]
     adapter_dir: Path
     figure_path: Path
+    validation_figure: Path
 
 
 def probe_pose(bundle: Any, P: Any, examples: Sequence[Any], n: int) -> dict[str, Any]:
@@ -170,9 +181,13 @@ def run_finetune(P: Any) -> FinetuneResult:
     """
     import torch
 
-    from robmrag.generate.checkpoints import finetune_dir, pretrain_dir
+    from robmrag.generate.checkpoints import finetune_dir, pretrain_dir, validation_split
     from robmrag.generate.config import FinetuneConfig
-    from robmrag.generate.datasets import finetune_examples, no_reference_examples
+    from robmrag.generate.datasets import (
+        finetune_examples,
+        instance_key,
+        no_reference_examples,
+    )
 
     t_start = time.perf_counter()
     cfg: FinetuneConfig = P.finetune
@@ -183,9 +198,11 @@ def run_finetune(P: Any) -> FinetuneResult:
     out.mkdir(parents=True)
 
     kb, recs = training_records(P)
+    held = validation_split(P)
+    train_recs = [r for r in recs if instance_key(r) not in set(held)]
     t0 = time.perf_counter()
-    prog = Progress(len(recs), "finetune samples (targets)", interval=15.0, unit="target")
-    fd = finetune_examples(kb, recs, P.retrieval, cfg, progress=prog)
+    prog = Progress(len(train_recs), "finetune samples (targets)", interval=15.0, unit="target")
+    fd = finetune_examples(kb, recs, P.retrieval, cfg, progress=prog, held_out=held)
     t_data = time.perf_counter() - t0
     summary = fd.summary()
     if not fd.examples:
@@ -195,14 +212,16 @@ def run_finetune(P: Any) -> FinetuneResult:
     with (out / "references.jsonl").open("w") as f:
         for p in fd.picks:
             f.write(json.dumps(dataclasses.asdict(p)) + "\n")
-    print(f"finetune: {summary['n_examples']} samples from {len(recs)} train sim records "
-          f"({summary}) in {t_data:.1f}s; training seeds {list(P.base.train_seeds)}", flush=True)
+    print(f"finetune: {summary['n_examples']} samples from {len(train_recs)} train sim records "
+          f"({summary}) in {t_data:.1f}s; {len(held)} instances held out for validation; "
+          f"training seeds {list(P.base.train_seeds)}", flush=True)
     per_seed: dict[str, dict[str, Any]] = {}
     logs: dict[int, pd.DataFrame] = {}
     noref_logs: dict[int, pd.DataFrame] = {}
-    noref = no_reference_examples(kb, recs) if cfg.no_reference_steps else []
+    noref = no_reference_examples(kb, train_recs) if cfg.no_reference_steps else []
     for s in P.base.train_seeds:
-        m, log = _finetune_seed(P, int(s), fd.examples, recs, summary, finetune_dir(P, int(s)))
+        m, log = _finetune_seed(P, int(s), fd.examples, train_recs, summary,
+                                finetune_dir(P, int(s)))
         if noref:
             ncfg = dataclasses.replace(P.finetune, steps=cfg.no_reference_steps)
             nm, noref_logs[int(s)] = _finetune_seed(
@@ -222,8 +241,11 @@ def run_finetune(P: Any) -> FinetuneResult:
         return {"mean": float(np.mean(v)), "min": float(min(v)), "max": float(max(v))} if v \
             else None
 
+    t0 = time.perf_counter()
+    validation = validate_finetuned(P, kb, recs, held, out / "validation.jsonl")
+    validation["seconds"] = round(time.perf_counter() - t0, 2)
     metrics = {
-        **first, "seeds": per_seed,
+        **first, "seeds": per_seed, "validation": validation,
         "seed_summary": {"train_seeds": list(P.base.train_seeds),
                          **{k: spread(k) for k in ("loss_mlm_final_mean_last10pct",
                                                    "loss_pose_final_mean_last10pct")}},
@@ -238,9 +260,106 @@ def run_finetune(P: Any) -> FinetuneResult:
     pre_log = pd.read_csv(pre_csv) if pre_csv.is_file() else None
     fig = losses_figure(logs[s0], pre_log, cfg.batch_size, P.base.reports / FIGURE_PATH,
                         noref_logs.get(s0))
+    vfig = validation_figure(validation, P.rollout.deltas, P.base.reports / VALIDATION_FIGURE)
     print(f"finetune: done in {metrics['seconds']['total']:.0f}s; final L_pose over seeds "
           f"{metrics['seed_summary']['loss_pose_final_mean_last10pct']}", flush=True)
-    return FinetuneResult(logs[s0], metrics, finetune_dir(P, s0) / "adapter", fig)
+    return FinetuneResult(logs[s0], metrics, finetune_dir(P, s0) / "adapter", fig, vfig)
+
+
+def validate_finetuned(P: Any, kb: Any, recs: Sequence[Any], held: Sequence[str],
+                       rows_path: Path) -> dict[str, Any]:
+    """Each seed's fine-tuned MLLM against the transfer generator (and the copied reference)
+    on the held-out instances' records (:mod:`robmrag.generate.validation`).
+
+    Rows go to ``rows_path`` as they are produced; returns the summary (``n_episodes`` 0 when
+    nothing was held out).
+    """
+    from robmrag.encoders import build_from_config
+    from robmrag.generate import validation as V
+    from robmrag.generate.checkpoints import adapter, base_checkpoint
+    from robmrag.generate.mllm import MLLMGenerator, load_mllm
+    from robmrag.runlog import json_default
+
+    cases = V.validation_cases(kb, recs, P.retrieval, P.finetune, held)
+    if not cases:
+        return {"n_episodes": 0, "held_out_instances": list(held),
+                "note": "no held-out instance (pretrain.validation_instances_per_category 0, "
+                        "or too few train instances per category)"}
+    dense = build_from_config("dense", P.encoders.as_dict()["dense"])
+    tasks = V.replay_tasks(cases, V.transfer_actions(kb, cases, dense), "transfer", None)
+    tasks += V.replay_tasks(cases, [V.copy_reference_action(c.input) for c in cases],
+                            "copy_reference", None)
+    answers: dict[str, list[str]] = {}
+    for s in P.base.train_seeds:
+        s = int(s)
+        bundle = load_mllm(base_checkpoint(P, s, "validation"), adapter(P, s, "validation"),
+                           device=P.generator.device, dtype=P.generator.dtype,
+                           attn_implementation=P.generator.attn_implementation)
+        gen = MLLMGenerator(dataclasses.replace(P.generator, checkpoint=None, adapter=None),
+                            bundle=bundle)
+        ans, head, texts = V.mllm_actions(gen, cases)
+        answers[str(s)] = texts[:4]
+        tasks += V.replay_tasks(cases, ans, "mllm", s) + V.replay_tasks(cases, head,
+                                                                         "mllm_head", s)
+    with rows_path.open("w") as f:
+        def write(row: dict[str, Any]) -> None:
+            f.write(json.dumps(row, default=json_default) + "\n")
+            f.flush()
+
+        rows = V.replay(P, tasks, P.base.workers, on_row=write)
+    summary = V.summarize(pd.DataFrame(rows), P.rollout.deltas)
+    print("finetune: validation on " + f"{summary['n_episodes']} held-out episodes: " + ", ".join(
+        f"{g} contact err {v['contact_err_mean']:.3f} success@{min(P.rollout.deltas):g} "
+        f"{v[f'success@{min(P.rollout.deltas):g}']['rate']:.2f}"
+        for g, v in summary["generators"].items() if v["contact_err_mean"] is not None),
+        flush=True)
+    return {**summary, "held_out_instances": list(held), "answers": answers,
+            "rows": str(rows_path)}
+
+
+def validation_figure(validation: dict[str, Any], deltas: Sequence[float], path: Path) -> Path:
+    """Contact error and simulated success of each generator on the held-out episodes (the
+    MLLM's bars: each training seed's, the untrained generators' once), with intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), dpi=110)
+    n = validation.get("n_episodes", 0)
+    if not n:
+        for ax in axes:
+            ax.text(0.5, 0.5, "no held-out validation instance", ha="center", va="center",
+                    transform=ax.transAxes)
+        return save_figure(fig, path)
+    bars: list[tuple[str, dict[str, Any]]] = []
+    for g in ("transfer", "copy_reference"):
+        if g in validation["generators"]:
+            bars.append((g, validation["generators"][g]))
+    for s, per in validation["per_seed"].items():
+        for g in ("mllm", "mllm_head"):
+            if g in per:
+                bars.append((f"{g}\nseed {s}", per[g]))
+    x = np.arange(len(bars))
+    colors = ["tab:green" if "transfer" in b else "tab:gray" if "copy" in b else
+              "tab:blue" if "head" not in b else "tab:purple" for b, _ in bars]
+    err = [v["contact_err_mean"] if v["contact_err_mean"] is not None else np.nan
+           for _, v in bars]
+    axes[0].bar(x, err, color=colors)
+    axes[0].set_ylabel("contact error (image side)")
+    d = f"{min(deltas):g}"
+    rate = np.array([100 * v[f"success@{d}"]["rate"] for _, v in bars])
+    lo = np.array([100 * v[f"success@{d}"]["lo"] for _, v in bars])
+    hi = np.array([100 * v[f"success@{d}"]["hi"] for _, v in bars])
+    axes[1].bar(x, rate, color=colors, yerr=[rate - lo, hi - rate], capsize=3)
+    axes[1].set_ylabel(f"simulated success @ delta {d} (%)")
+    for ax in axes:
+        ax.set_xticks(x, [b for b, _ in bars], fontsize=7)
+        ax.grid(alpha=0.3, axis="y")
+    fig.suptitle(f"validation: {n} held-out train-instance episodes "
+                 f"({len(validation.get('held_out_instances', []))} instances), 95% intervals "
+                 "clustered by instance", fontsize=9)
+    return save_figure(fig, path)
 
 
 def _finetune_seed(P: Any, seed: int, examples: Sequence[Any], recs: Sequence[Any],

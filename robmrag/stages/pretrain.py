@@ -5,10 +5,12 @@
    point-affordance questions (:func:`robmrag.generate.datasets.pretrain_examples`; the exact
    rules are in that module's docstring).
 2. The model: a byte-level BPE tokenizer trained on the project's prompt/answer corpus plus the
-   KB's instructions and object names, and a randomly initialised Qwen2-VL-class model of
-   ``pretrain.model_size`` (:func:`robmrag.generate.embedded.build_embedded`).
-3. :func:`robmrag.generate.train.pretrain` (every MLLM weight; token cross-entropy of the
-   answer), once per training seed (``base.train_seeds``), deterministically; each checkpoint is
+   KB's instructions and object names, and a randomly initialised Qwen2-VL-class language
+   model of ``pretrain.model_size`` with the vision tower ``pretrain.vision`` (default: the
+   packaged ImageNet EfficientNet-Lite0, frozen, behind a new MLP projector, LLaVA-style;
+   :func:`robmrag.generate.embedded.build_embedded`, :mod:`robmrag.generate.vision`).
+3. :func:`robmrag.generate.train.pretrain` (every MLLM weight but a pretrained backbone; token
+   cross-entropy of the answer), once per training seed (``base.train_seeds``), deterministically; each checkpoint is
    saved to ``<data_dir>/pretrain/seed<s>/model`` **without a pose head** (the model has never
    seen a pose; the ``finetune`` stage creates the head), loadable by
    :func:`robmrag.generate.mllm.load_mllm`.
@@ -196,8 +198,13 @@ def run_pretrain(P: Any) -> PretrainResult:
     """
     import torch
 
-    from robmrag.generate.checkpoints import pretrain_dir
-    from robmrag.generate.datasets import pretrain_examples, pretrain_summary
+    from robmrag.generate.checkpoints import pretrain_dir, write_validation_split
+    from robmrag.generate.datasets import (
+        instance_key,
+        pretrain_examples,
+        pretrain_summary,
+        validation_instances,
+    )
 
     t_start = time.perf_counter()
     cfg = P.pretrain
@@ -205,6 +212,12 @@ def run_pretrain(P: Any) -> PretrainResult:
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
+    kb, all_recs = training_records(P)
+    held = validation_instances(all_recs, cfg.validation_instances_per_category, P.base.seed)
+    write_validation_split(P, held, {
+        "per_category": cfg.validation_instances_per_category, "seed": P.base.seed,
+        "rule": "robmrag.generate.datasets.validation_instances"})
+    recs = [r for r in all_recs if instance_key(r) not in set(held)]
     if P.generator.checkpoint is not None:
         (out / "SKIPPED.txt").write_text(
             f"generator.checkpoint = {P.generator.checkpoint}: a pretrained checkpoint is used "
@@ -216,15 +229,16 @@ def run_pretrain(P: Any) -> PretrainResult:
         return PretrainResult(pd.DataFrame(), metrics, Path(P.generator.checkpoint), fig)
 
     data_seed = P.base.seed * 1000 + cfg.seed
-    kb, recs = training_records(P)
     t0 = time.perf_counter()
     examples = pretrain_examples(kb, recs, cfg, seed=data_seed)
     summary = pretrain_summary(examples)
     t_data = time.perf_counter() - t0
     print(f"pretrain: {summary['n_examples']} questions from {len(recs)} train sim records "
-          f"({summary}) in {t_data:.1f}s; training seeds {list(P.base.train_seeds)}", flush=True)
+          f"({summary}) in {t_data:.1f}s; {len(held)} train instances held out for validation "
+          f"({len(all_recs) - len(recs)} records); training seeds {list(P.base.train_seeds)}",
+          flush=True)
     (out / "data.json").write_text(json.dumps({
-        **summary, "records": [r.record_id for r in recs],
+        **summary, "records": [r.record_id for r in recs], "validation_instances": held,
         "rules": "robmrag.generate.datasets (module docstring)",
     }, indent=1) + "\n")
     per_seed: dict[str, dict[str, Any]] = {}
@@ -237,6 +251,8 @@ def run_pretrain(P: Any) -> PretrainResult:
     finals = [m["loss_final_mean_last10pct"] for m in per_seed.values()]
     metrics = {
         **first, "seeds": per_seed,
+        "validation": {"instances": held, "n_instances": len(held),
+                       "n_records": len(all_recs) - len(recs)},
         "seed_summary": {"train_seeds": list(P.base.train_seeds),
                          "loss_final_mean_last10pct": {"mean": float(np.mean(finals)),
                                                        "min": float(min(finals)),
@@ -270,7 +286,7 @@ def _pretrain_seed(P: Any, seed: int, examples: Sequence[Any], recs: Sequence[An
     with deterministic_training(seed, P.base.train_threads):
         bundle = build_embedded(None, size=cfg.model_size, image_side=cfg.image_side,
                                 corpus_texts=tokenizer_corpus(recs, cfg.corpus_prompts, seed),
-                                vocab_size=cfg.vocab_size, seed=seed)
+                                vocab_size=cfg.vocab_size, seed=seed, vision=cfg.vision)
         bundle.pose_head = None  # the pretrained model has never seen a pose: no head
         dev = resolve_device(P.generator.device)
         bundle.model = bundle.model.to(dev)
@@ -296,7 +312,9 @@ def _pretrain_seed(P: Any, seed: int, examples: Sequence[Any], recs: Sequence[An
         "skipped": False,
         "profile": P.base.profile,
         "train_seed": seed,
-        "model": {"size": cfg.model_size, "parameters": n_params, "image_side": cfg.image_side,
+        "model": {"size": cfg.model_size, "parameters": n_params,
+                  "trainable_parameters": count_parameters(bundle.model, trainable_only=True),
+                  "vision": cfg.vision, "image_side": cfg.image_side,
                   "vocab": len(bundle.tokenizer), "device": str(dev)},
         "data": {**summary, "n_records": len(recs)},
         "steps": cfg.steps, "batch_size": cfg.batch_size,

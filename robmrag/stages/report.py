@@ -50,7 +50,9 @@ SUMMARY_NAMES = {"zero_shot": "zs"}
 SWEEP_FIGURE = FIGURES / "ablation_topn_k.png"
 #: Qualitative figures of other stages, in report order (others follow by name).
 FIGURE_ORDER = ("assets_gallery", "testset_samples", "kb_browser", "retrieval_priorities",
-                "refinement_example")
+                "refinement_example", "pretrain_loss", "finetune_losses")
+#: The finetune stage's validation figure (shown in its own section).
+VALIDATION_FIGURE = FIGURES / "finetune_validation.png"
 
 
 @dataclass
@@ -105,6 +107,32 @@ def qualitative_figures(folder: Path = Path("reports") / FIGURES) -> list[Path]:
     pngs = [p for p in sorted(folder.glob("*.png")) if p.name != SWEEP_FIGURE.name]
     rank = {n: i for i, n in enumerate(FIGURE_ORDER)}
     return sorted(pngs, key=lambda p: (rank.get(p.stem, len(rank)), p.name))
+
+
+def validation_rows(data: Path) -> pd.DataFrame:
+    """The finetune stage's validation rows (``<data>/finetune/validation.jsonl``; empty when
+    absent, e.g. nothing was held out)."""
+    path = data / "finetune" / "validation.jsonl"
+    if not path.is_file():
+        return pd.DataFrame()
+    return pd.DataFrame([json.loads(x) for x in path.read_text().splitlines() if x.strip()])
+
+
+def validation_caption(rows: pd.DataFrame, delta: float) -> str:
+    """What the validation table shows, with its sample counts."""
+    if not len(rows):
+        return ("No validation: no train instance was held out "
+                "(pretrain.validation_instances_per_category).")
+    n, k = rows.episode_id.nunique(), len(rows[["category", "instance_id"]].drop_duplicates())
+    return (f"{n} episodes: the KB records of {k} train instances held out of pretraining and "
+            "fine-tuning (pretrain.validation_instances_per_category), each with its best "
+            "reference of a training instance (refinement skipped, as for the training samples). "
+            "Contact error: distance to the record's own successful contact, in % of the image "
+            "side. "
+            f"ASR: the action replayed in the record's episode, success at delta {delta:g} on "
+            "the instructed part, 95% intervals clustered by instance; 'vs transfer': the paired "
+            "difference on the same episodes, with its interval and McNemar's exact p. An answer "
+            "that does not parse is a failed episode.")
 
 
 def _backend_lines(df: pd.DataFrame) -> str:
@@ -241,7 +269,8 @@ def _sections(t1: pd.DataFrame, avg: pd.DataFrame, t2: pd.DataFrame, sw: pd.Data
     out.append(html.Section("Figures of the other stages",
                             "".join(f"<h3>{html.esc(p.stem.replace('_', ' '))}</h3>"
                                     + html.figure_html(p) for p in others
-                                    if not p.stem.startswith(("gallery_", "per_category")))))
+                                    if not p.stem.startswith(("gallery_", "per_category"))
+                                    and p.name != VALIDATION_FIGURE.name)))
     out.append(html.Section("Backends of every run and where the references came from",
                             html.frame_html(backends, text_columns=("backend", "used by"))
                             + html.frame_html(refs)))
@@ -469,6 +498,14 @@ def run_report(P: Any) -> ReportResult:
     _write(root / SUMMARY_PATH, json.dumps(summary_metrics(avg), indent=2) + "\n", written)
     for stem, frame in plot_tables(avg, t1, sw).items():
         _write(root / PLOTS / f"{stem}.csv", frame.to_csv(index=False), written)
+    # ---- the fine-tuned MLLM's validation on held-out train instances (finetune stage)
+    val = validation_rows(data)
+    val_t = tables.validation_table(val, R.delta, R.n_boot)
+    cap_v = validation_caption(val, R.delta)
+    _write(root / TABLES / "validation.md", f"# Validation of the fine-tuned MLLM\n\n{cap_v}\n\n"
+           + (tables.to_markdown(val_t, index=False) if len(val_t) else "(no rows)")
+           + "\n", written)
+    _write(root / TABLES / "validation.csv", val_t.to_csv(index=False), written)
     # ---- the reader's page: per-category bars, the gallery, styled tables
     per_cat = _per_category_figure(P, settings, avg, root)
     written.append(per_cat)
@@ -477,6 +514,13 @@ def run_report(P: Any) -> ReportResult:
     page_header = _page_header(P, settings, n_line, backends)
     sections = _sections(t1, avg, t2, sw, fails, deltas_t, mde_line, cap1, cap2, cap3, per_cat,
                          galleries, fig, backends, refs, qualitative_figures(root / FIGURES))
+    at = next(i for i, sec in enumerate(sections) if sec.title.startswith("Why episodes"))
+    vfig = root / VALIDATION_FIGURE
+    sections.insert(at, html.Section(
+        "Validation · the fine-tuned MLLM against the transfer generator, held-out train "
+        "instances", (html.figure_html(vfig) if vfig.is_file() else "")
+        + (html.frame_html(tables.display_frame(val_t), label_columns=2)
+           if len(val_t) else "<p>No validation rows.</p>"), html.esc(cap_v)))
     page = root / "report.html"
     page.write_text(html.report_page(f"RobMRAG benchmark report: {P.base.profile} profile",
                                      page_header, sections), encoding="utf-8")

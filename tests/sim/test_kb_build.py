@@ -181,6 +181,42 @@ def test_split_stage_reports_and_fails_on_a_twin_threshold(built, tmp_path: Path
         os.chdir(cwd)
 
 
+def test_validation_replays_a_records_own_pose_and_a_poor_one(built) -> None:
+    """The finetune stage's validation replays (robmrag.generate.validation): a KB record's
+    episode replayed with the record's own successful pose succeeds on the instructed part; with
+    a contact off the object (a background corner) it fails; no action is a ``bad_action`` row.
+    """
+    import robmrag.kb as K
+    from robmrag.generate.prompt import GenerationInput
+    from robmrag.generate.validation import ValidationCase, replay, replay_tasks
+    from robmrag.sim.types import PoseAction
+
+    proj, P, _ = built
+    kb = K.load(proj / "data" / "kb")
+    cases, own, corner = [], [], []
+    for r in kb.filter(source="sim"):
+        target = PoseAction(tuple(map(float, r.contact_px)), tuple(r.up_cam),
+                            tuple(r.forward_cam))
+        ep = dict(r.episode.to_dict())
+        ep["asset_dir"] = str(proj / ep["asset_dir"])
+        cases.append(ValidationCase(r.record_id, r.record_id, r.category, r.instance_id, ep,
+                                    GenerationInput(kb.image(r, "obs"), r.instruction), target))
+        own.append(target)
+        corner.append(PoseAction((2.0, 2.0), target.up_cam, target.forward_cam))
+    tasks = (replay_tasks(cases, own, "own", None) + replay_tasks(cases, corner, "corner", None)
+             + replay_tasks(cases, [None] * len(cases), "none", None))
+    written: list[dict] = []
+    rows = replay(P, tasks, 1, on_row=written.append)
+    assert len(rows) == len(written) == 3 * len(cases) == 6
+    col = f"success@{min(P.rollout.deltas):g}"
+    by = {g: [r for r in rows if r["generator"] == g] for g in ("own", "corner", "none")}
+    assert sum(r[col] for r in by["own"]) >= 1, by["own"]
+    assert all(r["contact_err"] == 0.0 for r in by["own"])
+    assert not any(r[col] for r in by["corner"]) and not any(r[col] for r in by["none"])
+    assert {r["failure"] for r in by["none"]} == {"bad_action"}
+    assert all(r["failure"] for r in by["corner"])  # a failure with its reason
+
+
 def _episodes(proj: Path, n: int = 2) -> list[dict]:
     from robmrag.assets import iter_assets, load_library
     from robmrag.sim.config import CameraConfig, EpisodeSamplingConfig

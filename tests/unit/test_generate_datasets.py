@@ -22,9 +22,11 @@ from robmrag.generate.datasets import (
     affordance_pools,
     episode_instance_keys,
     finetune_examples,
+    instance_key,
     pretrain_examples,
     pretrain_summary,
     train_sim_records,
+    validation_instances,
 )
 from robmrag.generate.train import NAMING_QUESTIONS, PoseExample, assert_no_pose_targets
 from robmrag.kb.schema import KBRecord
@@ -207,14 +209,42 @@ def test_one_instance_kb_drops_targets_unless_fallback() -> None:
     assert fd.summary()["n_same_instance_fallback"] == 2
 
 
-def _params(data_dir: Path) -> Any:
+def test_validation_instances_hold_out_whole_instances_where_enough_remain() -> None:
+    kb, lib = _kb()
+    recs = train_sim_records(kb, lib)
+    held = validation_instances(recs, 1, seed=0)
+    # Safe has 3 train instances (one can go, two remain); Door has 2 (none can go)
+    assert len(held) == 1 and held[0].startswith("Safe/")
+    assert validation_instances(recs, 1, seed=0) == held  # deterministic
+    assert validation_instances(recs, 2, seed=0) == []
+    assert validation_instances(recs, 0, seed=0) == []
+    picks = {validation_instances(recs, 1, seed=s)[0] for s in range(12)}
+    assert len(picks) > 1  # the seed draws which instance
+
+
+def test_held_out_records_are_never_trained_on_and_are_the_validation_targets() -> None:
+    kb, lib = _kb()
+    recs = train_sim_records(kb, lib)
+    by_id = {r.record_id: r for r in recs}
+    held = ["Safe/pg0002"]
+    cfg = FinetuneConfig(references_per_target=3)
+    fd = finetune_examples(kb, recs, RetrievalConfig(), cfg, held_out=held)
+    used = {p.target_id for p in fd.picks} | {p.reference_id for p in fd.picks}
+    assert used and not any(instance_key(by_id[i]) in held for i in used)
+    val = finetune_examples(kb, recs, RetrievalConfig(), cfg, held_out=held, validation=True)
+    assert [p.target_id for p in val.picks] == ["sim/Safe/pg0002/t0002"]  # one sample each
+    assert all(instance_key(by_id[p.reference_id]) not in held for p in val.picks)
+
+
+def _params(data_dir: Path, held_out: int = 0) -> Any:
     return params_from_dict({
         "base": {"profile": "unit", "seed": 0, "workers": 1, "data_dir": str(data_dir),
                  "train_seeds": [0, 1], "train_threads": 1},
         "generator": {"checkpoint": None, "device": "cpu", "dtype": "float32",
                       "max_new_tokens": 4},
         "pretrain": {"model_size": "xs", "image_side": 56, "corpus_prompts": 8, "steps": 3,
-                     "batch_size": 2, "warmup_steps": 0},
+                     "batch_size": 2, "warmup_steps": 0,
+                     "validation_instances_per_category": held_out},
         "finetune": {"steps": 3, "batch_size": 2, "warmup_steps": 0, "lora_rank": 4,
                      "lora_alpha": 8, "pose_head_hidden": 16,
                      "target_modules": ["q_proj", "v_proj", "lm_head"]},
@@ -255,6 +285,10 @@ def test_pretrain_and_finetune_stages_end_to_end(tmp_path: Path,
     assert len(fin.log) == 3 and (reports / "figures/finetune_losses.png").stat().st_size > 1000
     refs = [json.loads(x) for x in (tmp_path / "data/finetune/references.jsonl").open()]
     assert len(refs) == 6
+    split = json.loads((tmp_path / "data/pretrain/validation.json").read_text())
+    assert split["instances"] == [] and split["per_category"] == 0
+    assert m["validation"]["n_episodes"] == 0 and "note" in m["validation"]
+    assert (reports / "figures/finetune_validation.png").is_file()
 
     bundle = load_mllm(model, adapter=adapter, device="cpu", dtype="float32")
     assert bundle.pose_head is not None and bundle.image_side == 56
@@ -316,3 +350,60 @@ def test_finetune_references_follow_the_registered_ranking_levels(
     a = [p.reference_id for p in first if p.target_id == t0]
     b = [p.reference_id for p in again if p.target_id == t0]
     assert len(a) == 2 and b == a[::-1]  # the worst IMD first: the same ranking code
+
+
+class _Episode:
+    def __init__(self, rid: str) -> None:
+        self.rid = rid
+
+    def to_dict(self) -> dict[str, str]:
+        return {"episode_id": self.rid}
+
+
+def test_validation_cases_take_each_held_out_record_with_a_training_reference() -> None:
+    from robmrag.generate.validation import copy_reference_action, validation_cases
+
+    kb, lib = _kb()
+    recs = [dataclasses.replace(r, episode=_Episode(r.record_id))
+            for r in train_sim_records(kb, lib)]
+    cases = validation_cases(kb, recs, RetrievalConfig(), FinetuneConfig(), ["Safe/pg0001"])
+    assert [c.record_id for c in cases] == ["sim/Safe/pg0001/t0000", "sim/Safe/pg0001/t0001"]
+    for c in cases:
+        assert c.reference_id.split("/")[2] in ("pg0002", "pg0003")  # a training instance
+        assert c.episode == {"episode_id": c.record_id} and c.instance_id == "pg0001"
+        copied = copy_reference_action(c.input)
+        ref = next(r for r in recs if r.record_id == c.reference_id)
+        assert copied is not None and copied.contact_px == tuple(map(float, ref.contact_px))
+
+
+def test_validation_summary_pairs_the_mllm_with_the_transfer_generator() -> None:
+    import pandas as pd
+
+    from robmrag.generate.validation import contact_error, summarize
+    from robmrag.sim.types import PoseAction
+
+    a, b = PoseAction((10.0, 20.0), (0, 0, 1), (1, 0, 0)), PoseAction((13.0, 24.0), (0, 0, 1),
+                                                                        (1, 0, 0))
+    assert contact_error(a, b, (50, 50)) == pytest.approx(0.1)
+    assert np.isnan(contact_error(None, b, (50, 50)))
+    rows = []
+    for i in range(8):
+        base = {"episode_id": f"e{i}", "category": "Safe", "instance_id": f"i{i % 4}"}
+        rows.append({**base, "generator": "transfer", "train_seed": None,
+                     "contact_err": 0.2, "failure": None if i < 6 else "no_motion",
+                     "success@0.01": i < 6})
+        ok = i < 2
+        rows.append({**base, "generator": "mllm", "train_seed": 0,
+                     "contact_err": np.nan if i == 7 else 0.3,
+                     "failure": None if ok else ("bad_action" if i == 7 else "no_motion"),
+                     "success@0.01": ok})
+    s = summarize(pd.DataFrame(rows), [0.01], n_boot=200)
+    assert s["n_episodes"] == 8
+    assert s["generators"]["transfer"]["success@0.01"]["rate"] == pytest.approx(0.75)
+    m = s["generators"]["mllm"]
+    assert m["success@0.01"]["rate"] == pytest.approx(0.25) and m["no_action"] == 1
+    assert m["contact_err_mean"] == pytest.approx(0.3) and m["failures"]["bad_action"] == 1
+    p = s["paired"]["mllm@seed0"]["0.01"]
+    assert p["n_pairs"] == 8 and p["diff"] == pytest.approx(-50.0) and p["worse"] == 4
+    assert p["better"] == 0 and p["lo"] <= p["diff"] <= p["hi"]
+    assert s["per_seed"]["0"]["mllm"]["n"] == 8

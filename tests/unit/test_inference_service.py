@@ -187,3 +187,17 @@ def test_a_dead_service_is_started_again_and_the_request_sent_once_more(monkeypa
         with pytest.raises(ServiceError, match="unreachable"):
             client.call("pid", [0])
         assert svc.restarts == 1
+
+
+def test_a_request_without_retry_fails_at_once_when_nothing_listens(tmp_path: Path) -> None:
+    """What closing a service sends (a stop request) never waits for a restart that the
+    closing supervisor will not make."""
+    import time
+
+    from robmrag.serve.inference import ServiceClient
+
+    client = ServiceClient(str(tmp_path / "nobody.sock"), "AF_UNIX", b"k" * 16)
+    t0 = time.monotonic()
+    with pytest.raises(ServiceError, match="unreachable"):
+        client._request(("stop",), retry=False)
+    assert time.monotonic() - t0 < ServiceClient.RECONNECT_S / 10

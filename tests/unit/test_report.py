@@ -275,3 +275,36 @@ def test_tables_keep_the_categories_with_episodes_and_name_the_absent() -> None:
     avg = pd.DataFrame(columns=["source", "split", "average", "train seed", "setting", "lo", "hi"])
     page = table1_html(t1, avg, "seen", [c for c in cats if c != "Toilet"])
     assert ">Safe<" in page and ">Door<" not in page and "No test episodes (left out): Door" in page
+
+
+def test_validation_table_pairs_each_seed_with_the_transfer_generator(tmp_path: Path) -> None:
+    from robmrag.stages.report import validation_caption, validation_rows
+
+    rows = []
+    for i in range(6):
+        base = {"episode_id": f"e{i}", "category": ["Safe", "Door"][i % 2],
+                "instance_id": "pg0001" if i < 4 else "pg0002", "failure": None}
+        rows.append({**base, "generator": "transfer", "train_seed": None, "contact_err": 0.1,
+                     "success@0.01": True})
+        rows.append({**base, "generator": "copy_reference", "train_seed": None,
+                     "contact_err": 0.2, "success@0.01": i < 3})
+        for s in (0, 1):
+            rows.append({**base, "generator": "mllm", "train_seed": s, "contact_err": 0.3,
+                         "success@0.01": i < 2 * s})
+    (tmp_path / "finetune").mkdir()
+    (tmp_path / "finetune/validation.jsonl").write_text(
+        "".join(json.dumps(r) + "\n" for r in rows))
+    df = validation_rows(tmp_path)
+    t = tables.validation_table(df, 0.01, n_boot=100)
+    assert list(t.generator) == [tables.VALIDATION_LABELS[g] for g in
+                                 ("transfer", "copy_reference", "mllm", "mllm")]
+    assert list(t.seed) == ["", "", "0", "1"]
+    assert t["n instances"].tolist() == [4, 4, 4, 4]  # pg0001 of Safe and of Door are two
+    assert math.isnan(t["vs transfer (pp)"].iloc[0])
+    assert t["vs transfer (pp)"].iloc[2] == pytest.approx(-100.0)
+    assert t["vs transfer (pp)"].iloc[3] == pytest.approx(-100.0 * 4 / 6)
+    assert t["contact error (% of side)"].iloc[1] == pytest.approx(20.0)
+    assert "6 episodes" in validation_caption(df, 0.01) and "4 train instances" in \
+        validation_caption(df, 0.01)
+    assert validation_rows(tmp_path / "nothing").empty
+    assert tables.validation_table(pd.DataFrame(), 0.01).empty
