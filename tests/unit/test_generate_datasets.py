@@ -79,6 +79,9 @@ class FakeKB:
     def features(self, name: str, mmap: bool = True) -> np.ndarray:
         return self._feat[name]
 
+    def get(self, record_id: str) -> KBRecord:
+        return next(r for r in self.records if r.record_id == record_id)
+
 
 def _rec(cat: str, inst: str, trial: int, name: str, source: str = "sim",
          contact: tuple[int, int] = (28, 30)) -> KBRecord:
@@ -407,3 +410,58 @@ def test_validation_summary_pairs_the_mllm_with_the_transfer_generator() -> None
     assert p["n_pairs"] == 8 and p["diff"] == pytest.approx(-50.0) and p["worse"] == 4
     assert p["better"] == 0 and p["lo"] <= p["diff"] <= p["hi"]
     assert s["per_seed"]["0"]["mllm"]["n"] == 8
+
+
+def test_finetune_stage_validates_every_seed_against_the_transfer_generator(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The stage's validation end to end but the simulator (the replays are this test's: success
+    when the contact lies within 0.15 image sides of the record's own): the held-out instance is
+    out of both trainings, each seed's MLLM and the untrained generators answer its records, the
+    rows are written and summarised, and the figure is drawn."""
+    import robmrag.generate.validation as V
+    import robmrag.stages.finetune as ft
+    import robmrag.stages.pretrain as pt
+    from robmrag.stages import run_finetune, run_pretrain
+
+    kb, lib = _kb()
+    kb.records = [dataclasses.replace(r, episode=_Episode(r.record_id)) if r.source == "sim"
+                  else r for r in kb.records]
+    recs = train_sim_records(kb, lib)
+    monkeypatch.setattr(pt, "training_records", lambda P: (kb, recs))
+    monkeypatch.setattr(ft, "training_records", lambda P: (kb, recs))
+
+    def fake_replay(P: Any, tasks: list[dict], workers: int, on_row: Any = None) -> list[dict]:
+        rows = []
+        for t in tasks:
+            ok = t["action"] is not None and t["contact_err"] < 0.15
+            row = {k: t[k] for k in ("generator", "train_seed", "episode_id", "category",
+                                     "instance_id", "contact_err")}
+            row.update(failure=None if ok else ("bad_action" if t["action"] is None
+                                                else "no_motion"), **{"success@0.01": ok})
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+        return rows
+
+    monkeypatch.setattr(V, "replay", fake_replay)
+    monkeypatch.chdir(tmp_path)
+    P = _params(tmp_path / "data", held_out=1)
+    P = dataclasses.replace(P, rollout=dataclasses.replace(P.rollout, deltas=(0.01,)))
+    run_pretrain(P)
+    held = json.loads((tmp_path / "data/pretrain/validation.json").read_text())["instances"]
+    assert len(held) == 1 and held[0].startswith("Safe/")
+    pre = json.loads((tmp_path / "data/pretrain/data.json").read_text())
+    held_ids = {r.record_id for r in recs if f"{r.category}/{r.instance_id}" in held}
+    assert held_ids and not held_ids & set(pre["records"])
+    run_finetune(P)
+    refs = [json.loads(x) for x in (tmp_path / "data/finetune/references.jsonl").open()]
+    assert not held_ids & ({r["target_id"] for r in refs} | {r["reference_id"] for r in refs})
+    m = json.loads((tmp_path / "data/reports/metrics/finetune.json").read_text())
+    v = m["validation"]
+    assert v["n_episodes"] == len(held_ids) and v["held_out_instances"] == held
+    assert set(v["generators"]) == {"transfer", "copy_reference", "mllm", "mllm_head"}
+    assert sorted(v["per_seed"]) == ["0", "1"] and set(v["paired"]) == {
+        "mllm@seed0", "mllm@seed1", "mllm_head@seed0", "mllm_head@seed1", "copy_reference"}
+    rows = [json.loads(x) for x in (tmp_path / "data/finetune/validation.jsonl").open()]
+    assert len(rows) == len(held_ids) * (2 + 2 * 2)  # 2 untrained + 2 per seed
+    assert (tmp_path / "data/reports/figures/finetune_validation.png").stat().st_size > 5000
