@@ -22,7 +22,6 @@ from robmrag.generate.embedded import (
     build_embedded,
     build_small_qwen2vl,
     build_tokenizer,
-    default_corpus,
     make_image_processor,
 )
 from robmrag.generate.mllm import (
@@ -52,14 +51,8 @@ from robmrag.sim.types import PoseAction
 SIDE = 56
 
 
-@pytest.fixture(autouse=True)
-def _one_thread() -> None:
-    torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def corpus() -> list[str]:
-    return default_corpus(n_prompts=16, seed=0)
+#: one torch thread in every test (tests/unit/conftest.py, as the corpus fixture)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from PIL import Image
 
 from robmrag.errors import ConfigError
 from robmrag.generate.config import VISION_TOWER_NAMES, GeneratorConfig, PretrainConfig
-from robmrag.generate.embedded import build_embedded, default_corpus, make_image_processor
+from robmrag.generate.embedded import build_embedded, make_image_processor
 from robmrag.generate.mllm import MLLMGenerator, load_mllm
 from robmrag.generate.train import pretrain, synthetic_pose_examples, synthetic_pretrain_examples
 from robmrag.generate.vision import (
@@ -31,14 +31,8 @@ from robmrag.generate.vision import (
 SIDE = 56
 
 
-@pytest.fixture(autouse=True)
-def _one_thread() -> None:
-    torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def corpus() -> list[str]:
-    return default_corpus(n_prompts=16, seed=0)
+#: one torch thread in every test (tests/unit/conftest.py, as the corpus fixture)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _bundle(corpus: list[str], seed: int = 0):  # type: ignore[no-untyped-def]
