@@ -10,9 +10,11 @@
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
 #      come); with LORA=1 (carry .devwheels/p too) then call 3's LoRA run
-#   3: carry .devwheels/p: the evaluation resumes whatever call 2 left, then LoRA at Qwen2-VL's
-#      2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0, `robmrag bench scaling`
-#      on 1..16 workers
+#   3: carry .devwheels/p: the evaluation resumes whatever call 2 left; with ALL=1 a short
+#      pretraining and fine-tuning of one seed (ALL_STEPS steps each) and the All setting's
+#      evaluation with the embedded MLLM through the service; then (LORA=0: not) LoRA at
+#      Qwen2-VL's 2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
+#      `robmrag bench scaling` on 1..16 workers
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000: the largest KB whose trials fit beside the rest of a 30-minute
 # device budget), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
@@ -29,7 +31,7 @@ OVR=(base.data_dir=.slice "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
      "testset.episodes_per_category=${TESTSET_PER_CATEGORY:-70}"
      "encoders.text={name: wordllama, device: cpu}" "serve.mode=${SERVE_MODE:-service}")
 slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$2" "${OVR[@]}" \
-  2>&1 | tee -a "$OUT/slice_call$call.log"; }
+  "${@:3}" 2>&1 | tee -a "$OUT/slice_call$call.log"; }
 lora() { timeout "$1" python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b \
   --steps 10 --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"; }
 case $call in
@@ -52,9 +54,14 @@ case $call in
     [ "${LORA:-0}" = 1 ] && lora "${LORA_SECONDS:-240}"
     ;;
   3)
-    slice 200 evaluate
+    slice "${RESUME_SECONDS:-200}" evaluate
+    # ALL=1: the All setting with the embedded MLLM through the service, after a short
+    # pretraining and fine-tuning of one seed (ALL_STEPS each: a throughput run, not the
+    # profile's training); every row is in .slice/evaluate/all as it comes
+    [ "${ALL:-0}" = 1 ] && slice "${ALL_SECONDS:-400}" pretrain,finetune,evaluate_all \
+      "base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}" "finetune.steps=${ALL_STEPS:-300}"
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
-    lora 300
+    [ "${LORA:-1}" = 1 ] && lora 300
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
       --n "$SCALING_N" --workers-list 1 2 4 8 16 --figure "$OUT/sim_scaling_gpu.png" \
       --metrics "$OUT/bench_scaling_gpu.json" 2>&1 | tee "$OUT/bench_scaling.log"

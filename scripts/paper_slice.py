@@ -4,11 +4,14 @@ Usage (from the repository root; on the GPU machine or anywhere)::
 
     python scripts/paper_slice.py OUT.json STAGES [key=value ...]
 
-``STAGES`` is a comma list of ``assets, testset, kb, evaluate`` (``evaluate`` = the zero-shot
-setting with the training-free transfer generator). ``key=value`` overrides a dotted params key
+``STAGES`` is a comma list of ``assets, testset, kb, pretrain, finetune, evaluate,
+evaluate_all`` (``evaluate`` = the zero-shot setting with the training-free transfer generator;
+``evaluate_all`` = the All setting with the fine-tuned embedded MLLM, which needs ``pretrain``
+and ``finetune`` first). ``key=value`` overrides a dotted params key
 of ``profiles/paper.yaml`` (values parsed as YAML), e.g. ``testset.episodes_per_category=10``.
 The stages are called as the notebooks call them (``robmrag.stages.run_*``), without papermill,
-so the times are the stages' own work. Each stage's wall time, its counts and a throughput are
+so the times are the stages' own work. ``SLICE_PROFILE=profiles/tiny.yaml`` runs a slice of
+another profile (a check on CPU of what a GPU call will run). Each stage's wall time, its counts and a throughput are
 written to ``OUT.json`` as soon as the stage ends; a stage's data stays in ``base.data_dir``, so a
 later call with the next stages resumes from it.
 """
@@ -16,6 +19,7 @@ later call with the next stages resumes from it.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
@@ -35,8 +39,6 @@ def _set(raw: dict, dotted: str, value: Any) -> None:
 
 
 def _hardware() -> dict[str, Any]:
-    import os
-
     import torch
 
     hw: dict[str, Any] = {"python": platform.python_version(), "torch": torch.__version__,
@@ -58,11 +60,12 @@ def main(out_path: str, stages: list[str], overrides: list[str]) -> None:
     from robmrag import config
     from robmrag import stages as S
 
-    raw = yaml.safe_load(Path("profiles/paper.yaml").read_text())
+    profile = Path(os.environ.get("SLICE_PROFILE", "profiles/paper.yaml"))
+    raw = yaml.safe_load(profile.read_text())
     for o in overrides:
         k, v = o.split("=", 1)
         _set(raw, k, yaml.safe_load(v))
-    P = config.params_from_dict(raw, file="profiles/paper.yaml (+ overrides)")
+    P = config.params_from_dict(raw, file=f"{profile} (+ overrides)")
     out = Path(out_path)
     res: dict[str, Any] = json.loads(out.read_text()) if out.is_file() else {}
     res.setdefault("hardware", _hardware())
@@ -76,32 +79,57 @@ def main(out_path: str, stages: list[str], overrides: list[str]) -> None:
         out.write_text(json.dumps(res, indent=2, default=str))
         print(name, json.dumps(res["stages"][name], default=str), flush=True)
 
+    def evaluate(setting: str) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        r = S.run_evaluate(P, setting)
+        root = Path(P.base.data_dir) / "evaluate" / setting
+        m = json.loads(Path(r.metrics_path).read_text())
+        return {"setting": setting, "episodes": len(r.rows),
+                "episodes_per_s": round(len(r.rows) / (time.perf_counter() - t0), 2),
+                "timings": m.get("timings"),
+                # the service's batch sizes and call times, per training seed where trained
+                "service": {str(f.relative_to(root)): json.loads(f.read_text())["parts"]
+                            for f in sorted(root.rglob("service.json"))},
+                "pooled": r.pooled.to_dict(orient="records")}
+
+    def testset() -> dict[str, Any]:
+        t0 = time.perf_counter()
+        r = S.run_testset(P)
+        n = len(r.episodes)
+        trials = int(r.summary["trials"].sum()) if "trials" in r.summary else None
+        return {"episodes": n, "trials": trials,
+                "episodes_per_s": round(n / (time.perf_counter() - t0), 2)}
+
+    def kb() -> dict[str, Any]:
+        t0 = time.perf_counter()
+        r = S.run_kb(P)
+        n = len(r.kb)
+        return {"records": n, "records_per_min": round(60 * n / (time.perf_counter() - t0), 1),
+                "build": r.metrics.get("build"), "features": r.metrics.get("features")}
+
+    def trained(run: Any) -> dict[str, Any]:
+        m = run(P).metrics
+        return {k: m.get(k) for k in ("steps", "seconds_per_step", "seeds", "device",
+                                      "torch_threads", "validation") if k in m}
+
+    #: Each stage of a slice: what it reports beside its wall time.
+    stage_fns: dict[str, Any] = {
+        "assets": lambda: {"instances": len(S.run_assets(P).index)},
+        "testset": testset,
+        "kb": kb,
+        "pretrain": lambda: trained(S.run_pretrain),
+        "finetune": lambda: trained(S.run_finetune),
+        "evaluate": lambda: evaluate("zero_shot"),
+        "evaluate_all": lambda: evaluate("all"),
+    }
+    unknown = [n for n in stages if n not in stage_fns]
+    if unknown:
+        raise SystemExit(f"paper_slice: unknown stage(s) {unknown}; expected some of "
+                         f"{list(stage_fns)}")
     for name in stages:
         t0 = time.perf_counter()
         try:
-            if name == "assets":
-                r = S.run_assets(P)
-                done(name, t0, {"instances": len(r.index)})
-            elif name == "testset":
-                r = S.run_testset(P)
-                n = len(r.episodes)
-                trials = int(r.summary["trials"].sum()) if "trials" in r.summary else None
-                done(name, t0, {"episodes": n, "trials": trials,
-                                "episodes_per_s": round(n / (time.perf_counter() - t0), 2)})
-            elif name == "kb":
-                r = S.run_kb(P)
-                n = len(r.kb)
-                done(name, t0, {"records": n, "records_per_min": round(
-                    60 * n / (time.perf_counter() - t0), 1),
-                    "build": r.metrics.get("build"), "features": r.metrics.get("features")})
-            elif name == "evaluate":
-                r = S.run_evaluate(P, "zero_shot")
-                n = len(r.rows)
-                done(name, t0, {"episodes": n, "episodes_per_s": round(
-                    n / (time.perf_counter() - t0), 2),
-                    "pooled": r.pooled.to_dict(orient="records")})
-            else:
-                raise ValueError(f"unknown stage {name!r}")
+            done(name, t0, stage_fns[name]())
         except Exception as e:  # noqa: BLE001 -- record and stop: later stages need this one
             done(name, t0, {"error": f"{type(e).__name__}: {e}",
                             "trace": traceback.format_exc(-4)})
