@@ -13,7 +13,10 @@ timeout "${LORA_SECONDS:-300}" python3 scripts/lora_scale.py "$OUT/lora_scale_gp
   --sizes 2b,7b --steps 10 --batch 4 --gen-batch 16 --adapters /tmp/adapters \
   > "$OUT/lora_scale.log" 2>&1
 tail -25 "$OUT/lora_scale.log"
-timeout "${SERVICE_SECONDS:-200}" python3 scripts/bench_service.py "$OUT/bench_service_gpu.json" \
-  --params profiles/paper.yaml --workers 16 --queries 24 --max-batch 16 \
-  > "$OUT/bench_service.log" 2>&1
-tail -15 "$OUT/bench_service.log"
+# SERVICE_SECONDS=0: LoRA only (a session with little device time left)
+if [ "${SERVICE_SECONDS:-200}" -gt 0 ]; then
+  timeout "${SERVICE_SECONDS:-200}" python3 scripts/bench_service.py "$OUT/bench_service_gpu.json" \
+    --params profiles/paper.yaml --workers 16 --queries 24 --max-batch 16 \
+    > "$OUT/bench_service.log" 2>&1
+  tail -15 "$OUT/bench_service.log"
+fi
