@@ -62,7 +62,10 @@ def main(argv: list[str] | None = None) -> None:
     P = config.params_from_dict(raw, file=f"{args.params} (+ {' '.join(args.overrides)})")
     t0 = time.perf_counter()
     metrics = run_finetune(P).metrics
-    val = metrics["validation"]
+    val = metrics.get("validation") or {}
+    if not val.get("generators"):
+        raise SystemExit(f"finetune_probe: nothing was validated: {val.get('note', val)} "
+                         f"(the pretrain stage of {source} held no train instance out)")
     out = {"overrides": args.overrides, "seconds": round(time.perf_counter() - t0, 1),
            "n_episodes": val.get("n_episodes"),
            "success@0.01": {g: v["success@0.01"] for g, v in val["generators"].items()},

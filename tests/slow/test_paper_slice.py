@@ -51,3 +51,25 @@ def test_the_slice_runs_every_stage_to_the_all_setting_through_the_service(
     p = _slice(tmp_path / "again.json", "evaluate_all", data)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     assert "already in" in p.stdout, p.stdout[-2000:]
+
+
+def test_the_finetune_probe_trains_beside_the_pipelines_data_and_says_when_nothing_validates(
+        tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    p = _slice(tmp_path / "slice.json", "assets,testset,kb,pretrain", data)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    raw = yaml.safe_load((ROOT / "profiles/tiny.yaml").read_text())
+    raw["base"].update(data_dir=str(data), reports_dir=str(data / "reports"))
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(raw))
+    before = sorted(str(f) for f in data.rglob("*"))
+    p = subprocess.run(
+        [sys.executable, "scripts/finetune_probe.py", str(tmp_path / "probe"),
+         "finetune.steps=3", "finetune.no_reference_steps=0", "--params", str(params)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600)
+    # the tiny profile holds no train instance out (one per category): a clear stop, after the
+    # training ran in the scratch folder, with the pipeline's folders linked and untouched
+    assert p.returncode != 0 and "nothing was validated" in p.stderr, p.stderr[-2000:]
+    assert (tmp_path / "probe/data/finetune").is_dir()
+    assert all((tmp_path / "probe/data" / n).is_symlink() for n in ("assets", "kb", "pretrain"))
+    assert sorted(str(f) for f in data.rglob("*")) == before
