@@ -7,7 +7,7 @@ validation (the fine-tuned MLLM against the transfer generator and the copied re
 held-out train instances' episodes, the stage's own `validation`), e.g. to see what a longer
 training does for one seed:
 
-    python scripts/finetune_probe.py /tmp/probe finetune.steps=3000 base.train_seeds=[0]
+    python scripts/finetune_probe.py /tmp/probe finetune.steps=3000 'base.train_seeds=[0]'
 
 ``key=value`` overrides a dotted key of ``--params`` (values parsed as YAML).
 """

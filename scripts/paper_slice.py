@@ -7,13 +7,14 @@ Usage (from the repository root; on the GPU machine or anywhere)::
 ``STAGES`` is a comma list of ``assets, testset, kb, pretrain, finetune, evaluate,
 evaluate_all`` (``evaluate`` = the zero-shot setting with the training-free transfer generator;
 ``evaluate_all`` = the All setting with the fine-tuned embedded MLLM, which needs ``pretrain``
-and ``finetune`` first). ``key=value`` overrides a dotted params key
-of ``profiles/paper.yaml`` (values parsed as YAML), e.g. ``testset.episodes_per_category=10``.
-The stages are called as the notebooks call them (``robmrag.stages.run_*``), without papermill,
-so the times are the stages' own work. ``SLICE_PROFILE=profiles/tiny.yaml`` runs a slice of
-another profile (a check on CPU of what a GPU call will run). Each stage's wall time, its counts and a throughput are
-written to ``OUT.json`` as soon as the stage ends; a stage's data stays in ``base.data_dir``, so a
-later call with the next stages resumes from it.
+and ``finetune`` first). ``key=value`` overrides a dotted params key of ``profiles/paper.yaml``
+(values parsed as YAML), e.g. ``testset.episodes_per_category=10``; ``SLICE_PROFILE=
+profiles/tiny.yaml`` slices another profile (a check on CPU of what a GPU call will run). The
+stages are called as the notebooks call them (``robmrag.stages.run_*``), without papermill, so
+the times are the stages' own work. Each stage's wall time, its counts and a throughput
+(evaluations: also the per-part medians and the inference service's batch statistics) are
+written to ``OUT.json`` as soon as the stage ends; a stage's data stays in ``base.data_dir``, so
+a later call with the next stages resumes from it.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import platform
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -113,7 +115,7 @@ def main(out_path: str, stages: list[str], overrides: list[str]) -> None:
                                       "torch_threads", "validation") if k in m}
 
     #: Each stage of a slice: what it reports beside its wall time.
-    stage_fns: dict[str, Any] = {
+    stage_fns: dict[str, Callable[[], dict[str, Any]]] = {
         "assets": lambda: {"instances": len(S.run_assets(P).index)},
         "testset": testset,
         "kb": kb,
