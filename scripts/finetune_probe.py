@@ -25,24 +25,19 @@ import yaml
 LINKED = ("assets", "testset", "kb", "pretrain")
 
 
-def _set(raw: dict, dotted: str, value: object) -> None:
-    *parents, key = dotted.split(".")
-    node = raw
-    for p in parents:
-        node = node.setdefault(p, {})
-    node[key] = value
-
-
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("scratch", type=Path, help="the scratch folder (data and reports go here)")
     ap.add_argument("overrides", nargs="*", help="dotted key=value of the params")
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     args = ap.parse_args(argv)
+    from paper_slice import apply_overrides  # scripts/ is sys.path[0] of a script
+
     from robmrag import config
     from robmrag.stages import run_finetune
 
     raw = yaml.safe_load(args.params.read_text())
+    apply_overrides(raw, args.overrides, "finetune_probe")  # base.data_dir: the source
     source = Path(raw["base"]["data_dir"]).resolve()
     data = args.scratch / "data"
     data.mkdir(parents=True, exist_ok=True)
@@ -53,11 +48,6 @@ def main(argv: list[str] | None = None) -> None:
         link = data / name
         if not link.exists():
             link.symlink_to(source / name, target_is_directory=True)
-    for o in args.overrides:
-        if "=" not in o:
-            raise SystemExit(f"finetune_probe: override {o!r}: expected dotted.key=value")
-        k, v = o.split("=", 1)
-        _set(raw, k, yaml.safe_load(v))
     raw["base"].update(data_dir=str(data), reports_dir=str(args.scratch / "reports"))
     P = config.params_from_dict(raw, file=f"{args.params} (+ {' '.join(args.overrides)})")
     t0 = time.perf_counter()

@@ -32,12 +32,18 @@ from typing import Any
 import yaml
 
 
-def _set(raw: dict, dotted: str, value: Any) -> None:
-    *parents, key = dotted.split(".")
-    node = raw
-    for p in parents:
-        node = node.setdefault(p, {})
-    node[key] = value
+def apply_overrides(raw: dict, overrides: list[str], who: str) -> None:
+    """Set each ``dotted.key=value`` of ``overrides`` in the params dict ``raw`` (values parsed
+    as YAML); ``who`` names the script in the error of a malformed one."""
+    for o in overrides:
+        if "=" not in o:
+            raise SystemExit(f"{who}: override {o!r}: expected dotted.key=value")
+        dotted, value = o.split("=", 1)
+        *parents, key = dotted.split(".")
+        node = raw
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[key] = yaml.safe_load(value)
 
 
 def _hardware() -> dict[str, Any]:
@@ -64,9 +70,7 @@ def main(out_path: str, stages: list[str], overrides: list[str]) -> None:
 
     profile = Path(os.environ.get("SLICE_PROFILE", "profiles/paper.yaml"))
     raw = yaml.safe_load(profile.read_text())
-    for o in overrides:
-        k, v = o.split("=", 1)
-        _set(raw, k, yaml.safe_load(v))
+    apply_overrides(raw, overrides, "paper_slice")
     P = config.params_from_dict(raw, file=f"{profile} (+ overrides)")
     out = Path(out_path)
     res: dict[str, Any] = json.loads(out.read_text()) if out.is_file() else {}
