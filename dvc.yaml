@@ -78,6 +78,7 @@ stages:
       - robmrag/progress.py
       - robmrag/plotting.py
       - robmrag/config.py
+      - robmrag/volatile.py
     params:
       - base
       - assets
@@ -116,6 +117,7 @@ stages:
       - robmrag/progress.py
       - robmrag/plotting.py
       - robmrag/config.py
+      - robmrag/volatile.py
     params:
       - base
       - assets
@@ -151,6 +153,7 @@ stages:
       - robmrag/progress.py
       - robmrag/plotting.py
       - robmrag/config.py
+      - robmrag/volatile.py
     params:
       - base
       - generator
@@ -189,6 +192,7 @@ stages:
       - robmrag/progress.py
       - robmrag/plotting.py
       - robmrag/config.py
+      - robmrag/volatile.py
     params:
       - base
       - scene
@@ -245,6 +249,7 @@ stages:
         - robmrag/runlog.py
         - robmrag/plotting.py
         - robmrag/config.py
+        - robmrag/volatile.py
       params:
         - base
         - scene
@@ -293,6 +298,7 @@ stages:
         - robmrag/runlog.py
         - robmrag/plotting.py
         - robmrag/config.py
+        - robmrag/volatile.py
       params:
         - base
         - scene
@@ -341,6 +347,7 @@ stages:
         - robmrag/runlog.py
         - robmrag/plotting.py
         - robmrag/config.py
+        - robmrag/volatile.py
       params:
         - base
         - scene
@@ -399,6 +406,7 @@ stages:
         - robmrag/runlog.py
         - robmrag/plotting.py
         - robmrag/config.py
+        - robmrag/volatile.py
       params:
         - base
         - scene
@@ -452,6 +460,7 @@ stages:
       - robmrag/nb.py
       - robmrag/plotting.py
       - robmrag/config.py
+      - robmrag/volatile.py
       - ${base.reports_dir}/figures/assets_gallery.png
       - ${base.reports_dir}/figures/testset_samples.png
       - ${base.reports_dir}/figures/kb_browser.png

@@ -19,6 +19,12 @@ Usage (on the GPU machine, from the repository root)::
     python scripts/lora_scale.py reports/metrics/lora_scale_h100.json --sizes 2b,7b
 
 ``--sizes tiny`` runs a few-layer model of the same shape rules on the CPU (a test of the script).
+Without a GPU the real sizes run on the CPU too, with ``--dtype bf16`` (a CPU with AVX512-BF16
+runs bf16 matmuls about 3.4 times as fast as fp32 here): the peak memory is then the process's
+peak resident set (``ru_maxrss``), so run one size per process for a clean figure::
+
+    python scripts/lora_scale.py reports/metrics/lora_scale_cpu_2b.json --sizes 2b --dtype bf16 \
+        --steps 2 --warmup 1 --batch 1 --gen-batch 4
 """
 
 from __future__ import annotations
@@ -113,17 +119,37 @@ def sample_batch(batch: int, device, dtype, answer: bool = True):  # type: ignor
     return out
 
 
-def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path) -> dict:
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else what :mod:`platform` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def peak_rss_gib() -> float:
+    """The process's peak resident set so far (Linux reports ``ru_maxrss`` in KiB)."""
+    import resource
+
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
+
+
+def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path,
+             dtype_name: str = "auto", warm: int = 2) -> dict:
     import torch
     from peft import LoraConfig, PeftModel, get_peft_model
     from transformers import Qwen2VLForConditionalGeneration
 
     cuda = torch.cuda.is_available() and size != "tiny"
     device = torch.device("cuda" if cuda else "cpu")
-    dtype = torch.bfloat16 if cuda else torch.float32
+    dtype = {"bf16": torch.bfloat16, "fp32": torch.float32}.get(
+        dtype_name, torch.bfloat16 if cuda else torch.float32)
     res: dict = {"size": size, "architecture": {**VISION, **ARCHITECTURES[size]},
-                 "device": torch.cuda.get_device_name(0) if cuda else platform.processor() or
-                 "cpu", "dtype": str(dtype).replace("torch.", "")}
+                 "device": torch.cuda.get_device_name(0) if cuda else cpu_name(),
+                 "dtype": str(dtype).replace("torch.", "")}
     if cuda:
         torch.cuda.reset_peak_memory_stats()
     t0 = time.perf_counter()
@@ -155,7 +181,6 @@ def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path) -
         opt.zero_grad(set_to_none=True)
         return float(out.loss.detach())
 
-    warm = 2
     for _ in range(warm):
         step()
     if cuda:
@@ -172,6 +197,7 @@ def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path) -
                     "loss_first_last": [round(losses[0], 4), round(losses[-1], 4)],
                     "peak_memory_gib": round(torch.cuda.max_memory_allocated() / 2**30, 2)
                     if cuda else None,
+                    "peak_rss_gib": None if cuda else peak_rss_gib(),
                     "gradient_checkpointing": True, "lora": {"r": 16, "alpha": 32,
                                                              "targets": sorted(lcfg.target_modules)}}
     # the adapter in peft's layout, loaded back
@@ -218,7 +244,8 @@ def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path) -
                        "new_tokens_per_s": round(sum(n_new) * gen_batch / dt, 1),
                        "decoding": "greedy, KV cache, HF generate (no constrained decoding)",
                        "peak_memory_gib": round(torch.cuda.max_memory_allocated() / 2**30, 2)
-                       if cuda else None}
+                       if cuda else None,
+                       "peak_rss_gib": None if cuda else peak_rss_gib()}
     return res
 
 
@@ -228,7 +255,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sizes", default="2b,7b")
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--warmup", type=int, default=2, help="untimed training steps first")
     ap.add_argument("--gen-batch", type=int, default=16)
+    ap.add_argument("--dtype", choices=["auto", "bf16", "fp32"], default="auto",
+                    help="auto: bf16 on a GPU, fp32 on the CPU")
     ap.add_argument("--adapters", type=Path, default=None,
                     help="where the adapters go (default: a temporary folder)")
     args = ap.parse_args(argv)
@@ -246,14 +276,16 @@ def main(argv: list[str] | None = None) -> None:
                  "python": platform.python_version(), "torch": torch.__version__,
                  "transformers": transformers.__version__, "peft": peft_version,
                  "hardware": torch.cuda.get_device_name(0) if torch.cuda.is_available()
-                 else "cpu", "command": " ".join(sys.argv), "sizes": {}}
+                 else f"cpu: {cpu_name()}, "
+                 f"{torch.get_num_threads()} threads", "command": " ".join(sys.argv), "sizes": {}}
     adapters = args.adapters or Path(tempfile.mkdtemp(prefix="lora_scale_"))
     for size in args.sizes.split(","):
         if torch.cuda.is_available():
             torch.cuda.empty_cache()  # the previous size's model went with its frame
         t0 = time.perf_counter()
         try:
-            res["sizes"][size] = run_size(size, args.steps, args.batch, args.gen_batch, adapters)
+            res["sizes"][size] = run_size(size, args.steps, args.batch, args.gen_batch, adapters,
+                                          args.dtype, args.warmup)
         except Exception as e:  # noqa: BLE001 -- record it and go on to the next size
             res["sizes"][size] = {"error": f"{type(e).__name__}: {e}",
                                   "trace": traceback.format_exc(limit=6)}

@@ -33,7 +33,8 @@ Losses of :func:`finetune_lora`, for a batch of B samples:
 - ``L_pose = lambda1 * L_point + lambda2 * L_dir`` and ``L = L_MLM + L_pose``.
 
 Both stages log one row per step (losses, learning rate, seconds) for the training-curve
-figure, returned as a list of dicts and optionally written as CSV.
+figure, returned as a list of dicts and optionally written as CSV (the ``seconds`` column in
+a ``.timings.csv`` sidecar beside it: :mod:`robmrag.volatile`).
 
 Datasets are plain lists of :class:`QAExample` (pretraining) or :class:`PoseExample`
 (fine-tuning), or of dicts with their fields.
@@ -42,7 +43,6 @@ Datasets are plain lists of :class:`QAExample` (pretraining) or :class:`PoseExam
 from __future__ import annotations
 
 import contextlib
-import csv
 import math
 import resource
 import time
@@ -69,6 +69,7 @@ from robmrag.generate.mllm import (
 from robmrag.generate.prompt import GenerationInput, build_prompt
 from robmrag.generate.vision import freeze_frozen_parts
 from robmrag.sim.types import PoseAction
+from robmrag.volatile import write_log_csv
 
 #: Object-naming questions (one is drawn per example).
 NAMING_QUESTIONS = (
@@ -435,17 +436,6 @@ def _lr_lambda(warmup: int) -> Any:
     return lambda step: min(1.0, (step + 1) / warmup) if warmup > 0 else 1.0
 
 
-def write_log_csv(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
-    """Write training-log rows to CSV (columns of the first row)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("w", newline="") as fh:
-        wr = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["step"])
-        wr.writeheader()
-        wr.writerows(rows)
-    return p
-
-
 # ---------------------------------------------------------------------------------------------
 # Stage 1: generic pretraining
 # ---------------------------------------------------------------------------------------------
@@ -485,7 +475,8 @@ def pretrain(bundle: MLLMBundle, dataset: Sequence[QAExample | Mapping[str, Any]
         bundle: The (base, not LoRA-wrapped) MLLM; trained in place.
         dataset: :class:`QAExample` items (checked by :func:`assert_no_pose_targets`).
         cfg: Settings.
-        log_csv: Where to write the log as CSV (optional).
+        log_csv: Where to write the log as CSV (optional; its wall times go to the sidecar
+            :func:`robmrag.volatile.timings_path`).
         on_step: Called after every step with ``(step, row)`` (progress lines), optional.
 
     Returns:
@@ -600,7 +591,8 @@ def finetune_lora(bundle: MLLMBundle, dataset: Sequence[PoseExample | Mapping[st
         bundle: The MLLM; changed in place.
         dataset: :class:`PoseExample` items.
         cfg: Settings.
-        log_csv: Where to write the log as CSV (optional).
+        log_csv: Where to write the log as CSV (optional; its wall times go to the sidecar
+            :func:`robmrag.volatile.timings_path`).
         on_step: Called after every step with ``(step, row)`` (progress lines), optional.
 
     Returns:

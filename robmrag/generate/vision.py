@@ -36,6 +36,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from transformers.modeling_outputs import BaseModelOutputWithPooling
 
 #: The checkpoint meta key naming the vision tower (absent or "qwen2vl": the stock ViT).
 VISION_META_KEY = "vision"
@@ -80,19 +81,6 @@ def patches_to_images(pixel_values: torch.Tensor, grid_thw: torch.Tensor, patch_
         x = x.permute(0, 6, 5, 1, 3, 7, 2, 4, 8).reshape(gt * T, 3, gh * P, gw * P)[0]
         out.append(x * std.view(3, 1, 1).to(x) + mean.view(3, 1, 1).to(x))
     return out
-
-
-class _TowerOutput(dict):
-    """What ``Qwen2VLModel.get_image_features`` reads of its tower's output (attribute access)."""
-
-    def __getattr__(self, k: str) -> Any:
-        try:
-            return self[k]
-        except KeyError as e:
-            raise AttributeError(k) from e
-
-    def __setattr__(self, k: str, v: Any) -> None:
-        self[k] = v
 
 
 class EffNetVisionTower(nn.Module):
@@ -194,7 +182,7 @@ class EffNetVisionTower(nn.Module):
         return f.flatten(1).transpose(0, 1)  # (gh*gw, 432), row-major
 
     def forward(self, hidden_states: torch.Tensor, grid_thw: torch.Tensor,
-                **kwargs: Any) -> _TowerOutput:
+                **kwargs: Any) -> BaseModelOutputWithPooling:
         """Token embeddings of every image, in the merger's order.
 
         Args:
@@ -203,8 +191,9 @@ class EffNetVisionTower(nn.Module):
             **kwargs: Ignored (the stock tower's extra arguments).
 
         Returns:
-            An output whose ``last_hidden_state`` and ``pooler_output`` are the
-            ``(sum t*h*w/m**2, hidden)`` token embeddings.
+            The stock tower's output type, whose ``last_hidden_state`` and ``pooler_output``
+            (what ``Qwen2VLModel.get_image_features`` reads) are the ``(sum t*h*w/m**2,
+            hidden)`` token embeddings.
         """
         m = self.spatial_merge_size
         imgs = patches_to_images(hidden_states, grid_thw, self.patch_size,
@@ -214,7 +203,7 @@ class EffNetVisionTower(nn.Module):
             t = self._backbone_tokens(img.to(self.image_mean.device), (gh // m, gw // m))
             toks.append(t.repeat(gt, 1) if gt > 1 else t)
         emb = self.projector(torch.cat(toks).to(self.dtype))
-        return _TowerOutput(last_hidden_state=emb, pooler_output=emb)
+        return BaseModelOutputWithPooling(last_hidden_state=emb, pooler_output=emb)
 
     def trainable_state(self) -> dict[str, torch.Tensor]:
         """What a checkpoint saves of the tower (the projector; the backbone is packaged)."""

@@ -30,6 +30,7 @@ import numpy as np
 from PIL import Image
 
 from robmrag.errors import RobMRAGError
+from robmrag.volatile import write_json_with_timings
 
 FEATURES_FILE = "features.json"
 FEATURES_VERSION = 1
@@ -132,7 +133,8 @@ def compute_features(kb: Any, encoders: Any, kb_cfg: Any, log: Any = print) -> d
         log: Where progress lines go.
 
     Returns:
-        The ``features.json`` content (also with ``timings_s``).
+        The ``features.json`` content, also with ``timings_s`` (written to the sidecar
+        ``features.timings.json``: :mod:`robmrag.volatile`).
     """
     from robmrag.encoders import build_from_config
     from robmrag.progress import Progress
@@ -206,7 +208,7 @@ def compute_features(kb: Any, encoders: Any, kb_cfg: Any, log: Any = print) -> d
         "timings_s": {"load": round(t_load, 2), "text": round(t_text, 2),
                       "images": round(t_img, 2)},
     }
-    (root / FEATURES_FILE).write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
+    write_json_with_timings(info, root / FEATURES_FILE, ("timings_s",))
     log(f"kb features: {n} records in {time.perf_counter() - t0:.1f}s "
         f"(text {t_text:.1f}s, images {t_img:.1f}s); dense {c}x{gh}x{gw} {kb_cfg.dense_dtype}")
     return info

@@ -7,7 +7,8 @@ Layout of a KB folder (``data/kb`` in the pipeline)::
     standin_assets/<source>/<Category>/ext-...   procedural instances of the stand-ins
     features/*.npy           encoder features, row i = row i of index.parquet
     features.json            encoder names/settings the features were computed with
-    trials.jsonl             the build log (resumption)
+    features.timings.json    how long encoding took (not hashed by DVC: robmrag.volatile)
+    trials.jsonl             the build log (resumption; not hashed by DVC: robmrag.volatile)
 
 :func:`load` gives a :class:`KnowledgeBase`: typed :class:`~robmrag.kb.schema.KBRecord` views,
 filtering by source/category, image loading with errors that name the record and file, and the

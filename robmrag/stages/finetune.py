@@ -19,7 +19,8 @@
    (each action replayed in its record's episode), the MLLM paired against the transfer
    generator.
 
-Writes ``<data_dir>/finetune/{references.jsonl, validation.jsonl, seed<s>/{adapter/, log.csv}}``,
+Writes ``<data_dir>/finetune/{references.jsonl, validation.jsonl, seed<s>/{adapter/, log.csv}}``
+(step times in ``log.timings.csv``: :mod:`robmrag.volatile`),
 ``reports/metrics/finetune.json`` (times, peak RSS, final losses, sample counts, a train-set
 probe, per seed; ``validation``), ``reports/figures/finetune_losses.png`` (the first seed's
 pretraining curve, ``L_MLM`` and ``L_pose`` with its two terms) and
@@ -43,6 +44,7 @@ import pandas as pd
 from robmrag.plotting import save_figure
 from robmrag.progress import Progress
 from robmrag.stages.pretrain import peak_rss_mib, training_records
+from robmrag.volatile import read_log_csv
 
 METRICS_PATH = Path("metrics/finetune.json")
 FIGURE_PATH = Path("figures/finetune_losses.png")
@@ -257,7 +259,7 @@ def run_finetune(P: Any) -> FinetuneResult:
     out_file.parent.mkdir(parents=True, exist_ok=True)
     out_file.write_text(json.dumps(metrics, indent=2, sort_keys=True, default=str) + "\n")
     pre_csv = pretrain_dir(P, s0) / "log.csv"
-    pre_log = pd.read_csv(pre_csv) if pre_csv.is_file() else None
+    pre_log = read_log_csv(pre_csv) if pre_csv.is_file() else None
     fig = losses_figure(logs[s0], pre_log, cfg.batch_size, P.base.reports / FIGURE_PATH,
                         noref_logs.get(s0))
     vfig = validation_figure(validation, P.rollout.deltas, P.base.reports / VALIDATION_FIGURE)

@@ -15,7 +15,8 @@
    seen a pose; the ``finetune`` stage creates the head), loadable by
    :func:`robmrag.generate.mllm.load_mllm`.
 
-Writes ``<data_dir>/pretrain/{data.json, seed<s>/{model/, log.csv}}``,
+Writes ``<data_dir>/pretrain/{data.json, seed<s>/{model/, log.csv, log.timings.csv}}``
+(the step times in the sidecar DVC does not hash: :mod:`robmrag.volatile`),
 ``reports/metrics/pretrain.json`` (times, peak RSS, losses, data counts, a train-set probe, per
 seed) and ``reports/figures/pretrain_loss.png``.
 

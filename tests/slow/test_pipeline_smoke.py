@@ -148,12 +148,42 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
     status = subprocess.run([*dvc, "status"], cwd=repo, env=env, capture_output=True, text=True)
     assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
 
+    _forced_reruns_reproduce_the_hashes(repo, dvc, env)
     _library_example_runs(repo, env)
     _reports_for_readers(repo, dvc, env)
     _kill_and_resume_evaluation(repo, env, testset["episodes"])
     _kill_one_worker_of_evaluation(repo, env, testset["episodes"])
     # no process of the whole run tried to reach the network
     assert not net_log.exists(), net_log.read_text()[:2000]
+
+
+def _forced_reruns_reproduce_the_hashes(repo: Path, dvc: list[str], env: dict) -> None:
+    """Re-run testset, kb and pretrain from nothing (their resume logs and the KB's features
+    deleted, every trial simulated and every model trained again): each output's hash in
+    dvc.lock is the same as before, so every stage below them stays up to date. Wall times and
+    completion order live in files DVC does not hash (robmrag/volatile.py, .dvcignore)."""
+    import yaml
+
+    def outs(lock: dict, stage: str) -> dict:
+        return {o["path"]: o.get("md5") for o in lock["stages"][stage]["outs"]}
+
+    stages = ("testset", "kb", "pretrain")
+    before = yaml.safe_load((repo / "dvc.lock").read_text())
+    for f in ("data/testset/trials.jsonl", "data/kb/trials.jsonl", "data/kb/features.json"):
+        (repo / f).unlink()
+    run = subprocess.run([*dvc, "repro", "--force", "--single-item", *stages], cwd=repo, env=env,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    printed = run.stdout + run.stderr
+    assert "testset: resuming" not in printed and "kb: resuming" not in printed, printed[-3000:]
+    assert "kb features:" in printed, printed[-3000:]  # computed again, not found up to date
+    after = yaml.safe_load((repo / "dvc.lock").read_text())
+    for stage in stages:
+        assert outs(after, stage) == outs(before, stage), stage
+    assert (repo / "data/kb/features.timings.json").is_file()
+    assert (repo / "data/pretrain/seed0/log.timings.csv").is_file()
+    status = subprocess.run([*dvc, "status"], cwd=repo, env=env, capture_output=True, text=True)
+    assert status.returncode == 0 and "up to date" in status.stdout, status.stdout
 
 
 def _library_example_runs(repo: Path, env: dict) -> None:

@@ -293,6 +293,9 @@ def test_lora_trains_only_adapters_and_head_and_reloads(base_dir: Path, tmp_path
     csv_path = tmp_path / "log.csv"
     log = finetune_lora(b, data, cfg, log_csv=csv_path)
     assert len(log) == 3 and csv_path.read_text().startswith("step,loss,loss_mlm,loss_pose")
+    # the log is reproducible: its wall times are in the sidecar DVC does not hash
+    assert "seconds" not in csv_path.read_text().splitlines()[0]
+    assert (tmp_path / "log.timings.csv").read_text().splitlines()[0] == "step,seconds"
     assert all(np.isfinite(r["loss_mlm"]) and np.isfinite(r["loss_pose"]) for r in log)
     names = trainable_parameter_names(b)
     model_names = [n for n in names if not n.startswith("pose_head.")]
