@@ -165,7 +165,9 @@ def _forced_reruns_reproduce_the_hashes(repo: Path, dvc: list[str], env: dict) -
     import yaml
 
     def outs(lock: dict, stage: str) -> dict:
-        return {o["path"]: o.get("md5") for o in lock["stages"][stage]["outs"]}
+        # a stage's metrics file reports its wall times by design; no stage depends on it
+        return {o["path"]: o.get("md5") for o in lock["stages"][stage]["outs"]
+                if not o["path"].startswith("reports/metrics/")}
 
     stages = ("testset", "kb", "pretrain")
     before = yaml.safe_load((repo / "dvc.lock").read_text())
