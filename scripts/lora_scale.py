@@ -131,10 +131,11 @@ def cpu_name() -> str:
 
 
 def peak_rss_gib() -> float:
-    """The process's peak resident set so far (Linux reports ``ru_maxrss`` in KiB)."""
-    import resource
+    """The process's peak resident set so far, in GiB (the pipeline's own ``ru_maxrss``
+    reading, :func:`robmrag.stages.pretrain.peak_rss_mib`)."""
+    from robmrag.stages.pretrain import peak_rss_mib
 
-    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
+    return round(peak_rss_mib() / 1024, 2)
 
 
 def run_size(size: str, steps: int, batch: int, gen_batch: int, out_dir: Path,
