@@ -40,7 +40,11 @@ def timings_path(path: str | Path) -> Path:
 def write_log_csv(rows: Sequence[Mapping[str, Any]], path: str | Path,
                   timing_columns: Sequence[str] = TIMING_COLUMNS) -> Path:
     """Write log rows as CSV (the columns of the first row) with the wall-time columns moved
-    to :func:`timings_path` (``step`` + those columns), so the log itself is reproducible.
+    to :func:`timings_path` (``step`` + those columns), so the log itself is reproducible. A
+    log without wall-time columns removes the sidecar of an earlier log at the same path.
+
+    Raises:
+        ValueError: Wall-time columns but no ``step`` column to join them back on.
 
     Returns:
         The log's path.
@@ -49,9 +53,15 @@ def write_log_csv(rows: Sequence[Mapping[str, Any]], path: str | Path,
     p.parent.mkdir(parents=True, exist_ok=True)
     columns = list(rows[0]) if rows else ["step"]
     timed = [c for c in columns if c in timing_columns]
+    if timed and "step" not in columns:
+        raise ValueError(f"{p}: a log with wall-time columns {timed} needs a 'step' column "
+                         f"to join them back on; its columns: {columns}")
     _write_csv(p, [c for c in columns if c not in timed], rows)
+    side = timings_path(p)
     if timed:
-        _write_csv(timings_path(p), ["step", *timed] if "step" in columns else timed, rows)
+        _write_csv(side, ["step", *timed], rows)
+    else:
+        side.unlink(missing_ok=True)
     return p
 
 
@@ -71,9 +81,7 @@ def read_log_csv(path: str | Path):  # type: ignore[no-untyped-def]
     log = pd.read_csv(p)
     side = timings_path(p)
     if side.is_file():
-        t = pd.read_csv(side)
-        log = log.merge(t, on="step", how="left") if "step" in t and "step" in log else \
-            pd.concat([log, t], axis=1)
+        log = log.merge(pd.read_csv(side), on="step", how="left")
     return log
 
 

@@ -132,8 +132,8 @@ def cpu_name() -> str:
 
 def peak_rss_gib() -> float:
     """The process's peak resident set so far, in GiB (the pipeline's own ``ru_maxrss``
-    reading, :func:`robmrag.stages.pretrain.peak_rss_mib`)."""
-    from robmrag.stages.pretrain import peak_rss_mib
+    reading, :func:`robmrag.generate.train.peak_rss_mib`)."""
+    from robmrag.generate.train import peak_rss_mib
 
     return round(peak_rss_mib() / 1024, 2)
 

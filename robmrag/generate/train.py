@@ -719,8 +719,9 @@ def load_finetuned(checkpoint: str | Path, adapter_dir: str | Path, device: str 
 # ---------------------------------------------------------------------------------------------
 
 
-def _peak_rss_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process so far, in MiB (``ru_maxrss``; KiB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def bench_finetune(n_samples: int = 16, size: str = "xs", steps: int = 6, batch_size: int = 2,
@@ -753,7 +754,7 @@ def bench_finetune(n_samples: int = 16, size: str = "xs", steps: int = 6, batch_
 
     if steps < 2:
         raise ValueError("steps must be >= 2 (the first step is warm-up)")
-    rss0 = _peak_rss_mib()
+    rss0 = peak_rss_mib()
     t0 = time.perf_counter()
     bundle = build_embedded(None, size=size, image_side=image_side,
                             corpus_texts=default_corpus(n_prompts=60, seed=seed), seed=seed)
@@ -788,7 +789,7 @@ def bench_finetune(n_samples: int = 16, size: str = "xs", steps: int = 6, batch_
         "train_seconds_total": t_train,
         "build_seconds": t_build,
         "peak_rss_mib_before": rss0,
-        "peak_rss_mib": _peak_rss_mib(),
+        "peak_rss_mib": peak_rss_mib(),
         "torch_threads": torch.get_num_threads(),
         "device": str(bundle.device),
         "cuda_peak_mib": (torch.cuda.max_memory_allocated() / 2**20

@@ -244,7 +244,9 @@ def summarize(rows: pd.DataFrame, deltas: Sequence[float], n_boot: int = 1000
     from robmrag.evaluate.metrics import paired_difference, pooled
 
     def one(sub: pd.DataFrame) -> dict[str, Any]:
-        err = sub.contact_err.to_numpy(dtype=float)
+        # summed in episode order, whatever order the rows were written in, so the mean is the
+        # same to the last bit (the intervals already resample in that order)
+        err = sub.sort_values("episode_id", kind="mergesort").contact_err.to_numpy(dtype=float)
         out: dict[str, Any] = {
             "n": int(len(sub)),
             "n_instances": int(len(sub[["category", "instance_id"]].drop_duplicates())),

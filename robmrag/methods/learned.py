@@ -24,6 +24,7 @@ mask)`` at a quarter of the image side (84 px for 336), predicting per-pixel cha
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,10 +87,139 @@ def _net(out_channels: int, width: int = 24) -> Any:
     return PixelNet()
 
 
+# ------------------------------------------------------------------------ what each one learns
+@dataclass(frozen=True)
+class PixelTask:
+    """What a learned pixel baseline learns and how it acts: the one place that differs
+    between them (the ``learn@<method>`` stage and :class:`PixelPolicy` read it from
+    :data:`PIXEL_TASKS`; a new learned baseline adds an entry and a :func:`register_method`).
+
+    Attributes:
+        out_channels: The network's per-pixel output channels.
+        make_sample: ``(world, obs, episode, rng, P, side) -> sample``: the targets of one
+            training observation (its inputs are added by the stage), made in the simulator
+            from the episode's reset ``obs``; ``rng`` is the sample's generator after the
+            episode was drawn.
+        loss: ``(out, x, data, idx) -> (loss, log row)``: the training loss of a batch
+            (``out`` the network's output for the inputs ``x``, the samples ``idx`` of the
+            stacked ``data``) and the values to log beside ``step``.
+        act: ``out -> (score, directions)``: per-cell act score (argmax acts) and the
+            ``(3, side, side)`` pull directions, from one ``(C, side, side)`` output.
+        text_keys: Sample keys that hold strings (stored as a string array, not stacked
+            numbers).
+        metrics: ``data -> dict``: extra entries for ``reports/metrics/learn_<method>.json``.
+    """
+
+    out_channels: int
+    make_sample: Callable[..., dict[str, Any]]
+    loss: Callable[..., tuple[Any, dict[str, float]]]
+    act: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    text_keys: tuple[str, ...] = ()
+    metrics: Callable[[dict[str, np.ndarray]], dict[str, Any]] = lambda data: {}
+
+
+def _where2act_sample(world: Any, obs: Observation, ep: EpisodeSpec, rng: np.random.Generator,
+                      P: Any, side: int) -> dict[str, Any]:
+    """A Where2Act-style interaction trial: a random object pixel (mostly on movable parts)
+    and a pull around its outward normal or toward the camera, executed; its grid cell, pull
+    and success (on whatever part it touched)."""
+    import dataclasses
+
+    from robmrag.methods.geometry import depth_normals
+    from robmrag.sim.oracle import orthogonal_forward
+    from robmrag.sim.rollout import execute
+
+    movable = obs.movable_mask & obs.object_mask
+    pool = movable if (movable.any() and rng.random() < 0.7) else obs.object_mask
+    rows, cols = np.nonzero(pool)
+    k = int(rng.integers(len(rows)))
+    r, c = int(rows[k]), int(cols[k])
+    n = depth_normals(obs)[r, c]
+    if np.linalg.norm(n) > 0.5 and rng.random() < 0.5:
+        pull = n + rng.normal(0.0, 0.3, 3)  # around the outward normal
+    else:
+        pull = rng.normal(size=3)
+        pull[0] = -abs(pull[0])  # toward the camera's half-space
+    pull = pull / np.linalg.norm(pull)
+    up = -pull
+    act = PoseAction((float(r), float(c)), tuple(map(float, up)),
+                     tuple(map(float, orthogonal_forward(up, rng))))
+    world.episode = dataclasses.replace(ep, target_link="")  # success: the part it touched
+    out = execute(world, obs, act, dataclasses.replace(P.rollout, render_final=False), ep.seed)
+    key = f"{min(P.rollout.deltas):g}"
+    i, j = grid_cell((r, c), obs.depth.shape, side)
+    return {"cell": np.array([i, j], np.int16), "pull": pull.astype(np.float32),
+            "label": np.float32(bool(out.success.get(key))), "failure": out.failure or ""}
+
+
+def _where2act_loss(out: Any, x: Any, data: dict[str, np.ndarray], idx: Any
+                    ) -> tuple[Any, dict]:
+    """Actionability (binary cross-entropy at the tried cell) + direction (1 - cosine to the
+    tried pull, on successful trials only)."""
+    import torch
+
+    cell = torch.from_numpy(data["cell"][idx.numpy()].astype(np.int64))
+    b = torch.arange(len(idx))
+    logit = out[b, 0, cell[:, 0], cell[:, 1]]
+    label = torch.from_numpy(data["label"][idx.numpy()])
+    l_act = torch.nn.functional.binary_cross_entropy_with_logits(logit, label)
+    d = torch.nn.functional.normalize(out[b, 1:4, cell[:, 0], cell[:, 1]], dim=1)
+    pull = torch.from_numpy(data["pull"][idx.numpy()])
+    pos = label > 0.5
+    l_dir = ((1 - (d * pull).sum(1)) * pos).sum() / pos.sum().clamp(min=1)
+    loss = l_act + l_dir
+    return loss, {"loss": loss.item(), "loss_actionability": l_act.item(),
+                  "loss_direction": l_dir.item()}
+
+
+def _where2act_metrics(data: dict[str, np.ndarray]) -> dict[str, Any]:
+    import pandas as pd
+
+    return {"positives": int(data["label"].sum()),
+            "failures": {str(k): int(v) for k, v in
+                         pd.Series(data["failure"]).value_counts().items()}}
+
+
+def _flowbot3d_sample(world: Any, obs: Observation, ep: EpisodeSpec, rng: np.random.Generator,
+                      P: Any, side: int) -> dict[str, Any]:
+    """A rendered view's ground-truth articulation flow (:func:`flow_target`)."""
+    parts = [world.part_geometry(li) for li in sorted(world.movable)]
+    return {"flow": flow_target(obs, parts, side).astype(np.float16)}
+
+
+def _flowbot3d_loss(out: Any, x: Any, data: dict[str, np.ndarray], idx: Any
+                    ) -> tuple[Any, dict]:
+    """Squared flow error, averaged over the instance mask's cells (input channel 4)."""
+    import torch
+
+    mask = x[:, 4] >= 0.5
+    y = torch.from_numpy(data["flow"][idx.numpy()].astype(np.float32))
+    err = ((out - y) ** 2).sum(1)
+    loss = (err * mask).sum() / mask.sum().clamp(min=1)
+    return loss, {"loss": loss.item()}
+
+
+#: What each learned pixel baseline learns, by method name (see :class:`PixelTask`).
+PIXEL_TASKS: dict[str, PixelTask] = {
+    "where2act": PixelTask(4, _where2act_sample, _where2act_loss,
+                           act=lambda out: (out[0], out[1:4]), text_keys=("failure",),
+                           metrics=_where2act_metrics),
+    "flowbot3d": PixelTask(3, _flowbot3d_sample, _flowbot3d_loss,
+                           act=lambda out: (np.linalg.norm(out[:3], axis=0), out[:3])),
+}
+
+
+def pixel_task(name: str) -> PixelTask:
+    """The :class:`PixelTask` of learned baseline ``name`` (``KeyError`` names the known)."""
+    if name not in PIXEL_TASKS:
+        raise KeyError(f"{name!r} is not a learned pixel baseline; known: {sorted(PIXEL_TASKS)}")
+    return PIXEL_TASKS[name]
+
+
 def build_net(kind: str) -> Any:
-    """The network of ``where2act`` (1 actionability + 3 direction channels) or ``flowbot3d``
-    (3 flow channels)."""
-    return _net(4 if kind == "where2act" else 3)
+    """The network of learned baseline ``kind`` (``where2act``: 1 actionability + 3 direction
+    channels; ``flowbot3d``: 3 flow channels)."""
+    return _net(pixel_task(kind).out_channels)
 
 
 @dataclass(frozen=True)
@@ -174,11 +304,7 @@ class PixelPolicy:
         grid = x[0, 4].numpy() >= 0.5
         ok = _eroded(grid, self.cfg.border)
         ok = ok if ok.any() else grid
-        if self.name == "where2act":
-            score, dirs = out[0], out[1:4]
-        else:
-            dirs = out[:3]
-            score = np.linalg.norm(dirs, axis=0)
+        score, dirs = pixel_task(self.name).act(out)
         score = np.where(ok, score, -np.inf)
         i, j = np.unravel_index(int(np.argmax(score)), score.shape)
         d = dirs[:, i, j].astype(np.float64)

@@ -41,9 +41,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robmrag.generate.train import peak_rss_mib
 from robmrag.plotting import save_figure
 from robmrag.progress import Progress
-from robmrag.stages.pretrain import peak_rss_mib, training_records
+from robmrag.stages.pretrain import training_records
 from robmrag.volatile import read_log_csv
 
 METRICS_PATH = Path("metrics/finetune.json")

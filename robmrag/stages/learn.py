@@ -60,16 +60,11 @@ def _init(P: Any) -> None:
 
 
 def _make(s: Sample) -> dict:
-    """One sample: the network inputs and its targets (see the module docstring)."""
-    import dataclasses
-
+    """One sample: the network inputs and the targets of its method's
+    :class:`~robmrag.methods.learned.PixelTask` (see the module docstring)."""
     from robmrag.assets import load_asset
-    from robmrag.methods.geometry import depth_normals
-    from robmrag.methods.learned import flow_target, grid_cell, pixel_inputs
+    from robmrag.methods.learned import pixel_inputs, pixel_task
     from robmrag.sim.episodes import sample_episode
-    from robmrag.sim.oracle import orthogonal_forward
-    from robmrag.sim.rollout import execute
-    from robmrag.sim.types import PoseAction
 
     P, world = _P, _WORLD
     asset = load_asset(s.asset_dir)
@@ -77,31 +72,7 @@ def _make(s: Sample) -> dict:
     ep = sample_episode(asset, rng, P.episodes, f"learn/{s.kind}/{asset.key}", camera=P.camera)
     obs = world.reset(asset, ep)
     x = pixel_inputs(obs, s.side).astype(np.float16)
-    if s.kind == "flowbot3d":
-        parts = [world.part_geometry(li) for li in sorted(world.movable)]
-        return {"x": x, "flow": flow_target(obs, parts, s.side).astype(np.float16)}
-    # where2act: a random object pixel (mostly on movable parts) and a pull
-    movable = obs.movable_mask & obs.object_mask
-    pool = movable if (movable.any() and rng.random() < 0.7) else obs.object_mask
-    rows, cols = np.nonzero(pool)
-    k = int(rng.integers(len(rows)))
-    r, c = int(rows[k]), int(cols[k])
-    n = depth_normals(obs)[r, c]
-    if np.linalg.norm(n) > 0.5 and rng.random() < 0.5:
-        pull = n + rng.normal(0.0, 0.3, 3)  # around the outward normal
-    else:
-        pull = rng.normal(size=3)
-        pull[0] = -abs(pull[0])  # toward the camera's half-space
-    pull = pull / np.linalg.norm(pull)
-    up = -pull
-    act = PoseAction((float(r), float(c)), tuple(map(float, up)),
-                     tuple(map(float, orthogonal_forward(up, rng))))
-    world.episode = dataclasses.replace(ep, target_link="")  # success: the part it touched
-    out = execute(world, obs, act, dataclasses.replace(P.rollout, render_final=False), ep.seed)
-    key = f"{min(P.rollout.deltas):g}"
-    i, j = grid_cell((r, c), obs.depth.shape, s.side)
-    return {"x": x, "cell": np.array([i, j], np.int16), "pull": pull.astype(np.float32),
-            "label": np.float32(bool(out.success.get(key))), "failure": out.failure or ""}
+    return {"x": x, **pixel_task(s.kind).make_sample(world, obs, ep, rng, P, s.side)}
 
 
 def _lost(s: Sample, f: TaskFailure) -> dict:
@@ -111,6 +82,7 @@ def _lost(s: Sample, f: TaskFailure) -> dict:
 def collect(P: Any, name: str, cfg: Any, out: Path) -> dict[str, np.ndarray]:
     """Make (or reuse) the training samples of ``name``: ``out/samples.npz``."""
     from robmrag.assets import load_library
+    from robmrag.methods.learned import pixel_task
     from robmrag.runlog import fingerprint
 
     lib = load_library(Path(P.base.data_dir) / "assets")
@@ -137,10 +109,11 @@ def collect(P: Any, name: str, cfg: Any, out: Path) -> dict[str, np.ndarray]:
         for i, row in pool.imap(tasks, label=f"learn@{name} samples", unit="sample"):
             got[i] = row
     ok = [got[i] for i in sorted(got) if "lost" not in got[i]]
-    arrays = {k: np.stack([r[k] for r in ok]) for k in ok[0] if k != "failure"}
+    text = pixel_task(name).text_keys
+    arrays = {k: np.stack([r[k] for r in ok]) for k in ok[0] if k not in text}
     arrays["fingerprint"] = np.array(fp)
-    if name == "where2act":
-        arrays["failure"] = np.array([r["failure"] for r in ok])
+    for k in text:
+        arrays[k] = np.array([r[k] for r in ok])
     out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(f, **arrays)
     return arrays
@@ -153,8 +126,9 @@ def train_net(name: str, data: dict[str, np.ndarray], cfg: Any, seed: int, threa
     import torch
 
     from robmrag.generate.train import deterministic_training
-    from robmrag.methods.learned import build_net
+    from robmrag.methods.learned import build_net, pixel_task
 
+    task = pixel_task(name)
     rows = []
     with deterministic_training(seed, threads):
         net = build_net(name)
@@ -167,25 +141,8 @@ def train_net(name: str, data: dict[str, np.ndarray], cfg: Any, seed: int, threa
             idx = torch.from_numpy(order.integers(0, n, cfg.batch_size))
             x = x_all[idx]
             out = net(x)
-            mask = x[:, 4] >= 0.5
-            if name == "flowbot3d":
-                y = torch.from_numpy(data["flow"][idx.numpy()].astype(np.float32))
-                err = ((out - y) ** 2).sum(1)
-                loss = (err * mask).sum() / mask.sum().clamp(min=1)
-                row = {"step": step, "loss": loss.item()}
-            else:
-                cell = torch.from_numpy(data["cell"][idx.numpy()].astype(np.int64))
-                b = torch.arange(len(idx))
-                logit = out[b, 0, cell[:, 0], cell[:, 1]]
-                label = torch.from_numpy(data["label"][idx.numpy()])
-                l_act = torch.nn.functional.binary_cross_entropy_with_logits(logit, label)
-                d = torch.nn.functional.normalize(out[b, 1:4, cell[:, 0], cell[:, 1]], dim=1)
-                pull = torch.from_numpy(data["pull"][idx.numpy()])
-                pos = label > 0.5
-                l_dir = ((1 - (d * pull).sum(1)) * pos).sum() / pos.sum().clamp(min=1)
-                loss = l_act + l_dir
-                row = {"step": step, "loss": loss.item(), "loss_actionability": l_act.item(),
-                       "loss_direction": l_dir.item()}
+            loss, logged = task.loss(out, x, data, idx)
+            row = {"step": step, **logged}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -201,13 +158,13 @@ def run_learn(P: Any, name: str) -> LearnResult:
     import torch
 
     from robmrag.methods import get_method
-    from robmrag.methods.learned import model_dir
+    from robmrag.methods.learned import PIXEL_TASKS, model_dir, pixel_task
     from robmrag.methods.registry import method_config
 
     entry = get_method(name)
-    if not entry.trained or name not in ("where2act", "flowbot3d"):
-        raise ValueError(f"learn@{name}: expected a learned pixel baseline (where2act, "
-                         "flowbot3d)")
+    if not entry.trained or name not in PIXEL_TASKS:
+        raise ValueError(f"learn@{name}: expected a learned pixel baseline "
+                         f"({', '.join(sorted(PIXEL_TASKS))})")
     cfg = method_config(entry, dict(P.baselines.options.get(name, {})),
                         f"baselines.options.{name}")
     out = Path(P.base.data_dir) / "learned" / name
@@ -234,10 +191,7 @@ def run_learn(P: Any, name: str) -> LearnResult:
         "total_seconds": round(time.perf_counter() - t0, 2),
         "train_instances": "train instances of seen categories (data/assets/index.csv)",
     }
-    if name == "where2act":
-        metrics["positives"] = int(data["label"].sum())
-        metrics["failures"] = {str(k): int(v) for k, v in
-                               pd.Series(data["failure"]).value_counts().items()}
+    metrics.update(pixel_task(name).metrics(data))
     mpath = P.base.reports / "metrics" / f"learn_{name}.json"
     mpath.parent.mkdir(parents=True, exist_ok=True)
     mpath.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import resource
 import shutil
 import time
 from collections.abc import Sequence
@@ -40,6 +39,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robmrag.generate.train import peak_rss_mib
 from robmrag.plotting import save_figure
 from robmrag.progress import Progress
 
@@ -64,11 +64,6 @@ class PretrainResult:
     metrics: dict[str, Any]
     model_dir: Path
     figure_path: Path
-
-
-def peak_rss_mib() -> float:
-    """Peak resident memory of this process in MiB (``ru_maxrss``; KiB on Linux)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def training_records(P: Any) -> tuple[Any, list[Any]]:

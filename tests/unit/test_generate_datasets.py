@@ -412,6 +412,28 @@ def test_validation_summary_pairs_the_mllm_with_the_transfer_generator() -> None
     assert s["per_seed"]["0"]["mllm"]["n"] == 8
 
 
+def test_validation_summary_does_not_depend_on_the_order_rows_were_written_in() -> None:
+    """Workers finish in any order; the summary (means to the last bit, intervals) must not."""
+    import pandas as pd
+
+    from robmrag.generate.validation import summarize
+
+    rng = np.random.default_rng(3)
+    err = rng.uniform(0.01, 0.4, 24) * 10.0 ** rng.integers(-3, 1, 24)
+    rows = pd.DataFrame([{"episode_id": f"e{i:02d}", "category": "Safe",
+                          "instance_id": f"i{i % 6}", "generator": g,
+                          "train_seed": None if g == "transfer" else 0,
+                          "contact_err": float(e), "failure": None, "success@0.01": bool(i % 3)}
+                         for g in ("transfer", "mllm") for i, e in enumerate(err)])
+    shuffled = [rows.sample(frac=1.0, random_state=k).reset_index(drop=True) for k in range(20)]
+    # the test can fail: a plain mean in write order changes in its last bits
+    means = {float(np.mean(r[r.generator == "mllm"].contact_err)) for r in shuffled}
+    assert len(means) > 1
+    first = summarize(rows, [0.01], n_boot=100)
+    for r in shuffled:
+        assert summarize(r, [0.01], n_boot=100) == first
+
+
 def test_finetune_stage_validates_every_seed_against_the_transfer_generator(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The stage's validation end to end but the simulator (the replays are this test's: success

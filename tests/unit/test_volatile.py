@@ -64,6 +64,19 @@ def test_log_without_timing_columns_has_no_sidecar(tmp_path: Path) -> None:
     assert not timings_path(p).exists() and p.read_text().startswith("step,loss")
 
 
+def test_a_later_log_without_timings_removes_the_old_sidecar(tmp_path: Path) -> None:
+    p = write_log_csv([{"step": 0, "loss": 1.0, "seconds": 0.5}], tmp_path / "log.csv")
+    assert timings_path(p).is_file()
+    write_log_csv([{"step": 0, "loss": 2.0}], p)
+    assert not timings_path(p).exists()
+    assert list(read_log_csv(p).columns) == ["step", "loss"]
+
+
+def test_timings_without_a_step_column_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"log\.csv.*'step'"):
+        write_log_csv([{"loss": 1.0, "seconds": 0.5}], tmp_path / "log.csv")
+
+
 def test_json_timings_go_to_the_sidecar(tmp_path: Path) -> None:
     info = {"n": 3, "arrays": {"x": [1, 2]}, "timings_s": {"load": 0.25}}
     p = write_json_with_timings(info, tmp_path / "features.json", ("timings_s",))
