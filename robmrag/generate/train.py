@@ -43,6 +43,7 @@ Datasets are plain lists of :class:`QAExample` (pretraining) or :class:`PoseExam
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import resource
 import time
@@ -702,10 +703,25 @@ def save_finetuned(bundle: MLLMBundle, out_dir: str | Path) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     bundle.model.save_pretrained(str(out))
+    _sort_target_modules(out)
     if bundle.pose_head is not None:
         bundle.pose_head.save(out)
     write_meta(out, {k: v for k, v in bundle.meta.items() if k != "image_side"})
     return out
+
+
+def _sort_target_modules(out: Path) -> None:
+    """Rewrite each ``adapter_config.json`` under ``out`` with ``target_modules`` sorted.
+
+    peft keeps the target modules as a set and writes them in its iteration order, which
+    changes with each process's string-hash seed; sorted, the same adapter has the same bytes
+    (and so the same DVC hash) in every run. peft and vLLM read the list in any order.
+    """
+    for cfg in out.rglob("adapter_config.json"):
+        data = json.loads(cfg.read_text())
+        if isinstance(data.get("target_modules"), list):
+            data["target_modules"] = sorted(data["target_modules"])
+            cfg.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 def load_finetuned(checkpoint: str | Path, adapter_dir: str | Path, device: str = "auto",

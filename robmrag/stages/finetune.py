@@ -274,8 +274,8 @@ def validate_finetuned(P: Any, kb: Any, recs: Sequence[Any], held: Sequence[str]
     """Each seed's fine-tuned MLLM against the transfer generator (and the copied reference)
     on the held-out instances' records (:mod:`robmrag.generate.validation`).
 
-    Rows go to ``rows_path`` as they are produced; returns the summary (``n_episodes`` 0 when
-    nothing was held out).
+    Rows go to ``rows_path`` as they are produced and, once all are in, are rewritten there in
+    task order; returns the summary (``n_episodes`` 0 when nothing was held out).
     """
     from robmrag.encoders import build_from_config
     from robmrag.generate import validation as V
@@ -310,6 +310,11 @@ def validate_finetuned(P: Any, kb: Any, recs: Sequence[Any], held: Sequence[str]
             f.flush()
 
         rows = V.replay(P, tasks, P.base.workers, on_row=write)
+    # written as they came (a crash keeps them); rewritten in task order, so that the same
+    # results are the same bytes whatever order the workers finished in
+    tmp = rows_path.with_name(rows_path.name + ".tmp")
+    tmp.write_text("".join(json.dumps(r, default=json_default) + "\n" for r in rows))
+    tmp.replace(rows_path)
     summary = V.summarize(pd.DataFrame(rows), P.rollout.deltas)
     print("finetune: validation on " + f"{summary['n_episodes']} held-out episodes: " + ", ".join(
         f"{g} contact err {v['contact_err_mean']:.3f} success@{min(P.rollout.deltas):g} "

@@ -158,10 +158,11 @@ def test_dvc_repro_tiny_profile(tmp_path: Path) -> None:
 
 
 def _forced_reruns_reproduce_the_hashes(repo: Path, dvc: list[str], env: dict) -> None:
-    """Re-run testset, kb and pretrain from nothing (their resume logs and the KB's features
-    deleted, every trial simulated and every model trained again): each output's hash in
-    dvc.lock is the same as before, so every stage below them stays up to date. Wall times and
-    completion order live in files DVC does not hash (robmrag/volatile.py, .dvcignore)."""
+    """Re-run testset, kb, pretrain and finetune from nothing (their resume logs and the KB's
+    features deleted, every trial simulated, every model trained and validated again): each
+    output's hash in dvc.lock is the same as before, so every stage below them stays up to
+    date. Wall times and completion order live in files DVC does not hash
+    (robmrag/volatile.py, .dvcignore)."""
     import yaml
 
     def outs(lock: dict, stage: str) -> dict:
@@ -169,7 +170,7 @@ def _forced_reruns_reproduce_the_hashes(repo: Path, dvc: list[str], env: dict) -
         return {o["path"]: o.get("md5") for o in lock["stages"][stage]["outs"]
                 if not o["path"].startswith("reports/metrics/")}
 
-    stages = ("testset", "kb", "pretrain")
+    stages = ("testset", "kb", "pretrain", "finetune")
     before = yaml.safe_load((repo / "dvc.lock").read_text())
     for f in ("data/testset/trials.jsonl", "data/kb/trials.jsonl", "data/kb/features.json"):
         (repo / f).unlink()

@@ -461,6 +461,7 @@ def test_finetune_stage_validates_every_seed_against_the_transfer_generator(
             row.update(failure=None if ok else ("bad_action" if t["action"] is None
                                                 else "no_motion"), **{"success@0.01": ok})
             rows.append(row)
+        for row in reversed(rows):  # the workers finish in another order than the tasks'
             if on_row is not None:
                 on_row(row)
         return rows
@@ -486,4 +487,11 @@ def test_finetune_stage_validates_every_seed_against_the_transfer_generator(
         "mllm@seed0", "mllm@seed1", "mllm_head@seed0", "mllm_head@seed1", "copy_reference"}
     rows = [json.loads(x) for x in (tmp_path / "data/finetune/validation.jsonl").open()]
     assert len(rows) == len(held_ids) * (2 + 2 * 2)  # 2 untrained + 2 per seed
+    # rewritten in task order: transfer, copied reference, then each seed's answer and head
+    assert [(r["generator"], r["train_seed"]) for r in rows[::len(held_ids)]] == [
+        ("transfer", None), ("copy_reference", None), ("mllm", 0), ("mllm_head", 0),
+        ("mllm", 1), ("mllm_head", 1)]
+    for cfg in (tmp_path / "data/finetune").rglob("adapter_config.json"):
+        modules = json.loads(cfg.read_text())["target_modules"]
+        assert modules == sorted(modules) and set(modules) == {"q_proj", "v_proj", "lm_head"}
     assert (tmp_path / "data/reports/figures/finetune_validation.png").stat().st_size > 5000
