@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-_ROOT = Path(__file__).resolve().parents[2]
-_SPEC = importlib.util.spec_from_file_location(
-    "bench_encoder_parts", _ROOT / "scripts" / "bench_encoder_parts.py")
-bench = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(bench)
+from tests.scripts import ROOT, load_script
+
+bench = load_script("bench_encoder_parts")
 
 
 @pytest.mark.parametrize("kind", ["image", "dense"])
@@ -43,7 +40,7 @@ def test_the_timed_preprocessing_is_what_the_encoder_hands_its_model(
 
 def test_writes_a_row_per_part_and_batch(tmp_path: Path) -> None:
     out = tmp_path / "parts.json"
-    bench.main([str(out), "--params", str(_ROOT / "profiles/tiny.yaml"), "--batches", "1", "2",
+    bench.main([str(out), "--params", str(ROOT / "profiles/tiny.yaml"), "--batches", "1", "2",
                 "--side", "64", "--repeats", "1"])
     res = json.loads(out.read_text())
     assert res["hardware"] == "cpu" and res["side_px"] == 64

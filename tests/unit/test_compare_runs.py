@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 
-_SPEC = importlib.util.spec_from_file_location(
-    "compare_runs", Path(__file__).resolve().parents[2] / "scripts" / "compare_runs.py")
-compare_runs = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(compare_runs)
+from tests.scripts import load_script
+
+compare_runs = load_script("compare_runs")
 
 
 def test_json_differences_set_wall_times_aside_and_keep_results() -> None:

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-_SPEC = importlib.util.spec_from_file_location(
-    "stage_times", Path(__file__).resolve().parents[2] / "scripts" / "stage_times.py")
-stage_times = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(stage_times)  # type: ignore[union-attr]
+from tests.scripts import load_script
+
+stage_times = load_script("stage_times")
 
 
 def _notebook(folder: Path, name: str, start: str, end: str, seconds: float) -> None:
