@@ -21,7 +21,9 @@
 # and the text encoder: WordLlama (19 MB, in .devwheels/b with its own dependencies toml, pydantic,
 # pydantic-core, annotated-types and typing-inspection, which the GPU image lacks) instead of
 # MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN; and where RobMRAG's neural
-# parts run (SERVE_MODE, default service: one inference service holding the GPU for all workers).
+# parts run (SERVE_MODE, default service: one inference service holding the GPU for all workers)
+# and in how many copies (SERVE_REPLICAS, default 4: each copy does its share of the service's CPU
+# work, the preprocessing and the refinement's reconstruction and matching, beside the others).
 set -u
 call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3}
 . scripts/gpu_env.sh
@@ -29,7 +31,8 @@ export TORCH_EXTENSIONS_DIR="$PWD/.devsite/torch_extensions"
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" .slice
 OVR=(base.data_dir=.slice "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
      "testset.episodes_per_category=${TESTSET_PER_CATEGORY:-70}"
-     "encoders.text={name: wordllama, device: cpu}" "serve.mode=${SERVE_MODE:-service}")
+     "encoders.text={name: wordllama, device: cpu}" "serve.mode=${SERVE_MODE:-service}"
+     "serve.replicas=${SERVE_REPLICAS:-4}")
 slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$2" "${OVR[@]}" \
   "${@:3}" 2>&1 | tee -a "$OUT/slice_call$call.log"; }
 lora() { timeout "$1" python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b \

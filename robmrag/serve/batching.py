@@ -131,21 +131,35 @@ class DynamicBatcher:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def samples(self) -> dict[str, Any]:
+        """What :meth:`stats` summarises, unsummarised: every batch's size and call time, every
+        item's queueing time (s), and the batcher's settings (:func:`batch_stats` of several
+        batchers' samples, concatenated, summarises them together)."""
+        with self._cv:
+            return {"sizes": list(self._sizes), "call_s": list(self._call_s),
+                    "wait_s": list(self._wait_s), "max_batch": self.max_batch,
+                    "max_wait_s": self.max_wait_s}
+
     def stats(self) -> dict[str, Any]:
         """Batches run, items served, the batch-size histogram and median, and the median call
-        and queueing times (ms)."""
-        with self._cv:
-            sizes, call_s, wait_s = list(self._sizes), list(self._call_s), list(self._wait_s)
-        hist: dict[int, int] = {}
-        for s in sizes:
-            hist[s] = hist.get(s, 0) + 1
-        med = (lambda xs: float(np.median(xs)) if xs else None)  # noqa: E731
-        return {"name": self.name, "batches": len(sizes), "items": int(sum(sizes)),
-                "batch_size_histogram": dict(sorted(hist.items())),
-                "batch_size_median": med(sizes), "batch_size_max": max(sizes) if sizes else None,
-                "call_ms_median": None if not call_s else round(1e3 * med(call_s), 3),
-                "queue_ms_median": None if not wait_s else round(1e3 * med(wait_s), 3),
-                "max_batch": self.max_batch, "max_wait_ms": 1e3 * self.max_wait_s}
+        and queueing times (ms): :func:`batch_stats` of :meth:`samples`."""
+        return batch_stats(self.name, **self.samples())
+
+
+def batch_stats(name: str, sizes: Sequence[int], call_s: Sequence[float],
+                wait_s: Sequence[float], max_batch: int, max_wait_s: float) -> dict[str, Any]:
+    """The summary of a part's batches (:meth:`DynamicBatcher.stats`; the one rule for one
+    batcher and for the replicas of a part together)."""
+    hist: dict[int, int] = {}
+    for s in sizes:
+        hist[int(s)] = hist.get(int(s), 0) + 1
+    med = (lambda xs: float(np.median(xs)) if len(xs) else None)  # noqa: E731
+    return {"name": name, "batches": len(sizes), "items": int(sum(sizes)),
+            "batch_size_histogram": dict(sorted(hist.items())),
+            "batch_size_median": med(sizes), "batch_size_max": max(sizes) if len(sizes) else None,
+            "call_ms_median": None if not len(call_s) else round(1e3 * med(call_s), 3),
+            "queue_ms_median": None if not len(wait_s) else round(1e3 * med(wait_s), 3),
+            "max_batch": max_batch, "max_wait_ms": 1e3 * max_wait_s}
 
 
 class BatchedEncoder:

@@ -28,6 +28,12 @@ class ServeConfig:
         threads: torch threads of the service process; ``null`` gives it a worker's share of the
             cores (:func:`robmrag.parallel.threads_per_worker`), so that a served batch of one
             item gives the worker's bits.
+        replicas: Copies of the service on the machine, each holding every part and serving
+            its share of the workers (:class:`robmrag.serve.inference.ReplicatedService`; under
+            Ray each actor asks for ``1 / replicas`` of :attr:`gpus`). One service process
+            does its CPU work (preprocessing, the refinement's reconstruction and matching) on
+            one interpreter; replicas do it side by side, for one copy of the parts (GPU
+            memory) each and smaller batches. The rows are the same for any count.
     """
 
     mode: str = "in_worker"
@@ -35,6 +41,7 @@ class ServeConfig:
     max_wait_ms: float = 5.0
     gpus: int | str = "auto"
     threads: int | None = None
+    replicas: int = 1
 
     def __post_init__(self) -> None:
         """Validate the values (``ConfigError`` naming the key)."""
@@ -52,3 +59,6 @@ class ServeConfig:
         if self.threads is not None and (isinstance(self.threads, bool)
                                          or not isinstance(self.threads, int) or self.threads < 1):
             raise ConfigError("serve.threads", "null or an integer >= 1", got=self.threads)
+        if isinstance(self.replicas, bool) or not isinstance(self.replicas, int) \
+                or self.replicas < 1:
+            raise ConfigError("serve.replicas", "an integer >= 1", got=self.replicas)

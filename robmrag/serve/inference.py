@@ -91,6 +91,9 @@ class ServedParts:
     def stats(self) -> dict[str, Any]:
         return {n: b.stats() for n, b in self.batchers.items()}
 
+    def samples(self) -> dict[str, Any]:
+        return {n: b.samples() for n, b in self.batchers.items()}
+
     def info(self) -> dict[str, dict[str, str]]:
         return dict(self.infos)
 
@@ -118,6 +121,8 @@ def _handle(conn: Connection, served: ServedParts, stop: threading.Event) -> Non
                 conn.send(("ok", served.call(msg[1], msg[2])))
             elif op == "stats":
                 conn.send(("ok", served.stats()))
+            elif op == "samples":
+                conn.send(("ok", served.samples()))
             elif op == "info":
                 conn.send(("ok", served.info()))
             elif op == "stop":
@@ -224,6 +229,10 @@ class ServiceClient:
     def stats(self) -> dict[str, Any]:
         """Per part: batches, items, batch-size histogram, median call and queueing times."""
         return self._request(("stats",))
+
+    def samples(self) -> dict[str, Any]:
+        """Per part: what :meth:`stats` summarises (:meth:`DynamicBatcher.samples`)."""
+        return self._request(("samples",))
 
     def info(self) -> dict[str, dict[str, str]]:
         """Per part: ``describe`` and ``device`` (empty for a plain function)."""
@@ -335,6 +344,10 @@ class InferenceService:
         """See :meth:`ServiceClient.stats`."""
         return self._client.stats()
 
+    def samples(self) -> dict[str, Any]:
+        """See :meth:`ServiceClient.samples`."""
+        return self._client.samples()
+
     def close(self) -> None:
         """Stop the service process (and its supervision)."""
         self._closing.set()
@@ -425,6 +438,9 @@ class _ServiceActor:
     def stats(self) -> dict[str, Any]:
         return self.served.stats()
 
+    def samples(self) -> dict[str, Any]:
+        return self.served.samples()
+
     def info(self) -> dict[str, dict[str, str]]:
         return self.served.info()
 
@@ -453,6 +469,10 @@ class RayServiceClient:
         """See :meth:`ServiceClient.stats`."""
         return self._get(self.actor.stats.remote(), "stats")
 
+    def samples(self) -> dict[str, Any]:
+        """See :meth:`ServiceClient.samples`."""
+        return self._get(self.actor.samples.remote(), "samples")
+
     def info(self) -> dict[str, dict[str, str]]:
         """See :meth:`ServiceClient.info`."""
         return self._get(self.actor.info.remote(), "info")
@@ -474,13 +494,15 @@ class RayInferenceService:
         max_concurrency: Calls the actor runs at once (each waits in a batcher).
         max_restarts: How often Ray starts a dead actor again (its calls in flight are retried
             as often).
+        gpu_fraction: The share of ``gpus`` this actor asks Ray for (``1 / replicas`` where
+            several replicas share the GPUs: :class:`ReplicatedService`).
     """
 
     def __init__(self, factory: PartsFactory, args: tuple = (), max_batch: int = 16,
                  max_wait_s: float = 0.005, gpus: int | str = "auto",
                  ray_address: str | None = None, local_cpus: int | None = None,
                  torch_threads: int | None = None, max_concurrency: int = 256,
-                 max_restarts: int = 3) -> None:
+                 max_restarts: int = 3, gpu_fraction: float = 1.0) -> None:
         from robmrag.parallel import import_ray
 
         ray = import_ray()
@@ -496,7 +518,8 @@ class RayInferenceService:
         self.gpus = int(gpus)
         # a dead actor is started again by Ray, and its calls in flight are sent again (every
         # part is a pure function of its items)
-        actor = ray.remote(num_cpus=0, num_gpus=self.gpus, max_concurrency=max_concurrency,
+        actor = ray.remote(num_cpus=0, num_gpus=self.gpus * gpu_fraction,
+                           max_concurrency=max_concurrency,
                            max_restarts=max_restarts, max_task_retries=max_restarts)(_ServiceActor)
         self.actor = actor.remote(factory, args, max_batch, max_wait_s, torch_threads)
         self._client = RayServiceClient(self.actor)
@@ -510,6 +533,10 @@ class RayInferenceService:
         """See :meth:`ServiceClient.stats`."""
         return self._client.stats()
 
+    def samples(self) -> dict[str, Any]:
+        """See :meth:`ServiceClient.samples`."""
+        return self._client.samples()
+
     def close(self) -> None:
         """End the actor (and the local Ray instance this service started)."""
         import ray
@@ -522,6 +549,137 @@ class RayInferenceService:
             self._started = False
 
     def __enter__(self) -> RayInferenceService:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def merged_samples(sources: Sequence[Any]) -> dict[str, Any]:
+    """Per part, the batches of several services together (each source has ``samples()``:
+    a service, or a client of one)."""
+    merged: dict[str, Any] = {}
+    for src in sources:
+        for part, smp in src.samples().items():
+            m = merged.setdefault(part, {"sizes": [], "call_s": [], "wait_s": [],
+                                         "max_batch": smp["max_batch"],
+                                         "max_wait_s": smp["max_wait_s"]})
+            for k in ("sizes", "call_s", "wait_s"):
+                m[k] += smp[k]
+    return merged
+
+
+def samples_stats(samples: dict[str, Any]) -> dict[str, Any]:
+    """Per part, :func:`robmrag.serve.batching.batch_stats` of its samples."""
+    from robmrag.serve.batching import batch_stats
+
+    return {part: batch_stats(part, **smp) for part, smp in samples.items()}
+
+
+class ReplicatedClient:
+    """A worker's handle on the replicas of one service (:class:`ReplicatedService`): each
+    process sends every request to one replica, ``replicas[pid % n]``. A pool's workers start
+    one after another, so their process ids are mostly consecutive and share the replicas out
+    evenly; :meth:`replica_stats` shows how they were shared. Picklable (its clients are).
+    """
+
+    def __init__(self, clients: Sequence[Any]) -> None:
+        if not clients:
+            raise ValueError("ReplicatedClient: no replicas")
+        self.clients = list(clients)
+
+    @staticmethod
+    def _pid() -> int:
+        return os.getpid()
+
+    def _mine(self) -> Any:
+        return self.clients[self._pid() % len(self.clients)]
+
+    def call(self, part: str, items: Sequence[Any]) -> list[Any]:
+        """See :meth:`ServiceClient.call` (this process's replica)."""
+        return self._mine().call(part, items)
+
+    def info(self) -> dict[str, dict[str, str]]:
+        """See :meth:`ServiceClient.info` (every replica holds the same parts)."""
+        return self._mine().info()
+
+    def samples(self) -> dict[str, Any]:
+        """Per part, every replica's batches together (:func:`merged_samples`)."""
+        return merged_samples(self.clients)
+
+    def stats(self) -> dict[str, Any]:
+        """Per part, over every replica: batches, items, batch sizes, median call and queueing
+        times (:func:`samples_stats` of :meth:`samples`)."""
+        return samples_stats(self.samples())
+
+    def replica_stats(self) -> list[dict[str, Any]]:
+        """Each replica's own :meth:`ServiceClient.stats`, in replica order."""
+        return [c.stats() for c in self.clients]
+
+    def close(self) -> None:
+        """Close this process's connections (the replicas keep running)."""
+        for c in self.clients:
+            c.close()
+
+
+class ReplicatedService:
+    """``n`` copies of one service on one machine (``serve.replicas``), each holding every part
+    and batching the requests of the workers it is given (:class:`ReplicatedClient`).
+
+    One service process serialises its CPU work (decoding, preprocessing, the refinement's
+    reconstruction and matching) on a few threads under one interpreter lock; replicas run that
+    work side by side, at the price of one copy of the parts (GPU memory, start-up) per replica
+    and of smaller batches. ``make(i)`` builds replica ``i`` (an :class:`InferenceService` or a
+    :class:`RayInferenceService`); they are closed in reverse order (the first one may own the
+    local Ray instance).
+    """
+
+    def __init__(self, make: Callable[[int], Any], replicas: int) -> None:
+        if replicas < 1:
+            raise ValueError(f"ReplicatedService: replicas must be >= 1, got {replicas}")
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.services: list[Any] = []
+        try:
+            # the first alone (it may start Ray for the others), the others side by side
+            self.services.append(make(0))
+            if replicas > 1:
+                with ThreadPoolExecutor(replicas - 1) as pool:
+                    futures = [pool.submit(make, i) for i in range(1, replicas)]
+                # the pool has waited for every start: keep the started ones to close them
+                self.services += [f.result() for f in futures if f.exception() is None]
+                failed = [f.exception() for f in futures if f.exception() is not None]
+                if failed:
+                    raise failed[0]  # type: ignore[misc]
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def restarts(self) -> int | None:
+        """Restarts of every replica's process together (``None`` under Ray)."""
+        counts = [getattr(s, "restarts", None) for s in self.services]
+        return None if any(c is None for c in counts) else sum(counts)
+
+    def client(self) -> ReplicatedClient:
+        """A handle to give workers (picklable)."""
+        return ReplicatedClient([s.client() for s in self.services])
+
+    def stats(self) -> dict[str, Any]:
+        """Per part, over every replica (:meth:`ReplicatedClient.stats`)."""
+        return samples_stats(merged_samples(self.services))
+
+    def replica_stats(self) -> list[dict[str, Any]]:
+        """Each replica's own stats, in replica order (how the workers were shared out)."""
+        return [s.stats() for s in self.services]
+
+    def close(self) -> None:
+        """Stop every replica, the last first."""
+        for s in reversed(self.services):
+            s.close()
+        self.services = []
+
+    def __enter__(self) -> ReplicatedService:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -6,7 +6,9 @@ starts one service holding the method's ``parts`` (its registry entry's, e.g.
 the workers a client: each builds the method with ``service=client`` and keeps only the
 simulator and the method's light bookkeeping. Under ``base.backend: process`` the service is one
 spawned process (:class:`robmrag.serve.inference.InferenceService`), under ``ray`` one Ray actor
-holding ``serve.gpus`` GPUs (:class:`robmrag.serve.inference.RayInferenceService`).
+holding ``serve.gpus`` GPUs (:class:`robmrag.serve.inference.RayInferenceService`). With
+``serve.replicas: n`` there are ``n`` such copies, each serving its share of the workers
+(:class:`robmrag.serve.inference.ReplicatedService`).
 
 A method without parts, or ``serve.mode: in_worker``, gets no service: every worker builds its
 own parts (the default; on CPU it is faster, README § Parallelism). The service's per-part
@@ -63,21 +65,30 @@ def method_service(P: Any, spec: Any, workers: int,
         return
     from robmrag.methods import get_method
     from robmrag.parallel import threads_per_worker
-    from robmrag.serve.inference import InferenceService, RayInferenceService
+    from robmrag.serve.inference import (
+        InferenceService,
+        RayInferenceService,
+        ReplicatedService,
+    )
 
     entry = get_method(spec.method)
     S = P.serve
     threads = S.threads or threads_per_worker(workers)
     common = {"max_batch": S.max_batch, "max_wait_s": S.max_wait_ms / 1000.0,
               "torch_threads": threads}
-    if P.base.backend == "ray":
-        svc: Any = RayInferenceService(entry.parts, (P, spec), gpus=S.gpus,
+    n = S.replicas
+    ray = P.base.backend == "ray"
+
+    def make(_: int) -> Any:
+        if ray:
+            return RayInferenceService(entry.parts, (P, spec), gpus=S.gpus,
                                        ray_address=P.base.ray_address, local_cpus=workers,
-                                       **common)
-        where = f"a Ray actor holding {svc.gpus} GPU(s)"
-    else:
-        svc = InferenceService(entry.parts, (P, spec), **common)
-        where = f"process {svc.process.pid}"
+                                       gpu_fraction=1.0 / n, **common)
+        return InferenceService(entry.parts, (P, spec), **common)
+
+    svc = ReplicatedService(make, n)
+    where = (f"{n} Ray actor(s) holding {svc.services[0].gpus / n:g} GPU(s) each" if ray
+             else "process " + ", ".join(str(s.process.pid) for s in svc.services))
     with svc:
         client = svc.client()
         info = client.info()
@@ -88,6 +99,7 @@ def method_service(P: Any, spec: Any, workers: int,
             yield client
         finally:
             stats = svc.stats()
+            replica_stats = svc.replica_stats()
             print("serve[" + spec.name + "]: " + "; ".join(
                 f"{k} {v['items']} items in {v['batches']} batches (mean "
                 f"{v['items'] / max(v['batches'], 1):.2f}, max {v['batch_size_max']}; median "
@@ -97,7 +109,11 @@ def method_service(P: Any, spec: Any, workers: int,
                 Path(stats_path).write_text(json.dumps(
                     {"where": where, "workers": workers, "serve": {
                         "max_batch": S.max_batch, "max_wait_ms": S.max_wait_ms,
-                        "torch_threads": threads}, "info": info, "parts": stats,
+                        "torch_threads": threads, "replicas": n}, "info": info,
+                     "parts": stats,
+                     # how the workers' items were shared out among the replicas
+                     "items_per_replica": {part: [r[part]["items"] for r in replica_stats]
+                                           for part in stats},
                      # a restarted process's stats are its own (InferenceService._watch)
                      "restarts": getattr(svc, "restarts", None)},
                     indent=2, default=str) + "\n")

@@ -342,5 +342,18 @@ def test_served_method_rows_equal_the_in_worker_rows(built, tmp_path: Path) -> N
                 assert stats["parts"]["refine"]["items"] >= 1
             if spec.generator == "mllm":
                 assert stats["parts"]["generate"]["items"] == len(eps)
+        # serve.replicas: two copies of the service, a worker each (by process id), the same
+        # rows; the replicas' items add up to the parts'
+        spec = specs[0][0]
+        two = dataclasses.replace(served, serve=dataclasses.replace(served.serve, replicas=2))
+        out = tmp_path / "replicas" / spec.name
+        rows = evaluate(two, spec, eps, out, "serve", workers=2)
+        alone = evaluate(P, spec, eps, tmp_path / "worker" / spec.name, "serve", workers=2)
+        for a, b in zip(alone.to_dict("records"), rows.to_dict("records"), strict=True):
+            assert comparable_row(a) == comparable_row(b), ("replicas", a["episode_id"])
+        stats = json.loads((out / "service.json").read_text())
+        assert stats["serve"]["replicas"] == 2 and len(stats["where"].split(",")) == 2
+        assert all(sum(stats["items_per_replica"][k]) == v["items"]
+                   for k, v in stats["parts"].items()), stats["items_per_replica"]
     finally:
         os.chdir(cwd)

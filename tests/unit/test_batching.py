@@ -8,7 +8,12 @@ import time
 import numpy as np
 import pytest
 
-from robmrag.serve.batching import BatchedEncoder, DynamicBatcher, batch_invariant
+from robmrag.serve.batching import (
+    BatchedEncoder,
+    DynamicBatcher,
+    batch_invariant,
+    batch_stats,
+)
 
 
 def _square_slowly(calls: list[int]):
@@ -47,6 +52,9 @@ def test_concurrent_callers_get_their_own_results_in_bounded_batches() -> None:
     assert stats["items"] == 40 and stats["batches"] == len(calls)
     assert sum(k * v for k, v in stats["batch_size_histogram"].items()) == 40
     assert stats["batch_size_max"] == max(calls) and stats["call_ms_median"] >= 20.0
+    smp = b.samples()  # what the stats summarise, and what replicas' stats are merged from
+    assert smp["sizes"] == calls and len(smp["wait_s"]) == 40
+    assert batch_stats(b.name, **smp) == stats
 
 
 def test_a_lone_caller_waits_at_most_max_wait() -> None:

@@ -145,7 +145,8 @@ def test_the_ray_actor_serves_the_same_rows(encoders_cfg: dict, local: dict, one
 @pytest.mark.parametrize("key,value,expected", [("mode", "gpu", "one of in_worker, service"),
                                                 ("max_batch", 0, "an integer >= 1"),
                                                 ("gpus", -1, "'auto' or an integer >= 0"),
-                                                ("threads", 0, "null or an integer >= 1")])
+                                                ("threads", 0, "null or an integer >= 1"),
+                                                ("replicas", 0, "an integer >= 1")])
 def test_a_bad_serve_value_names_its_key(key: str, value: object, expected: str) -> None:
     from robmrag.config import load_params, params_from_dict
     from robmrag.errors import ConfigError
@@ -201,3 +202,42 @@ def test_a_request_without_retry_fails_at_once_when_nothing_listens(tmp_path: Pa
     with pytest.raises(ServiceError, match="unreachable"):
         client._request(("stop",), retry=False)
     assert time.monotonic() - t0 < ServiceClient.RECONNECT_S / 10
+
+
+def test_replicas_share_the_workers_out_by_process_id(monkeypatch) -> None:
+    """serve.replicas: each process's requests go to replica ``pid % n``, every replica
+    answers from its own process, and the stats of all of them add up, batch for batch."""
+    from robmrag.serve.inference import ReplicatedClient, ReplicatedService
+
+    with ReplicatedService(lambda i: InferenceService(_pid_parts, max_batch=4), 3) as svc:
+        pids = [s.process.pid for s in svc.services]
+        assert len(set(pids)) == 3
+        client = pickle.loads(pickle.dumps(svc.client()))  # what a worker process receives
+        for worker_pid in (30, 31, 32, 33, 35):  # replicas 0, 1, 2, 0, 2
+            monkeypatch.setattr(ReplicatedClient, "_pid", staticmethod(lambda p=worker_pid: p))
+            assert client.call("pid", [0, 0]) == [pids[worker_pid % 3]] * 2
+        monkeypatch.undo()
+        per = [r["pid"]["items"] for r in svc.replica_stats()]
+        assert per == [4, 2, 4]
+        total = svc.stats()["pid"]
+        assert total["items"] == 10 and total["batches"] == sum(
+            r["pid"]["batches"] for r in svc.replica_stats())
+        assert sum(k * v for k, v in total["batch_size_histogram"].items()) == 10
+        assert client.stats()["pid"]["items"] == 10  # the client merges the same way
+    assert all(not s.process.is_alive() for s in svc.services) or not svc.services
+
+
+def test_a_replica_that_cannot_start_stops_the_others() -> None:
+    from robmrag.serve.inference import ReplicatedService
+
+    started: list[InferenceService] = []
+
+    def make(i: int) -> InferenceService:
+        if i == 2:
+            raise ServiceError("replica 2: no room")
+        started.append(InferenceService(_pid_parts))
+        return started[-1]
+
+    with pytest.raises(ServiceError, match="replica 2"):
+        ReplicatedService(make, 3)
+    assert len(started) == 2 and all(not s.process.is_alive() for s in started)
