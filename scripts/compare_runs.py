@@ -8,7 +8,8 @@ Compares three things, each with what varies by design set aside:
   its wall times and the method ``fingerprint`` (which hashes the code, so it changes with any
   code change), against the same file of ``REV``'s run read from the DVC cache;
 - every other file of the DVC outputs: byte for byte (md5 in the cached directory listings),
-  and for ``.npz`` archives array by array.
+  and for ``.npz`` archives array by array; a file of an output directory that only one of the
+  two runs has is named (``absent now``, ``only in this run``).
 
 What it prints, per file that differs beyond that, is what differs. Run from the repository
 root after the repro, before committing it (``REV`` defaults to ``HEAD``)::
@@ -156,7 +157,18 @@ def compare_outputs(old_lock: dict[str, Any], new_lock: dict[str, Any], cache: P
                     found[f"{path}/{rel}"] = "other arrays"
             else:
                 found[f"{path}/{rel}"] = "other bytes"
+        for rel in sorted(set(_listing(cache, md5, root / path)) - set(before)):
+            found[f"{path}/{rel}"] = "only in this run"
     return found
+
+
+def _listing(cache: Path, md5: str, folder: Path) -> list[str]:
+    """The files of a DVC output directory: its cached listing (``md5``), or, where the cache
+    lacks it (before ``dvc commit``), the files in ``folder``."""
+    listing = _cached(cache, md5)
+    if listing.is_file():
+        return [e["relpath"] for e in json.loads(listing.read_text())]
+    return [p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()]
 
 
 def compare_reports(rev: str) -> dict[str, Any]:

@@ -76,3 +76,13 @@ def test_compare_outputs_reads_the_old_run_from_the_dvc_cache(tmp_path: Path) ->
     assert found["data/stage/samples.npz"] == "other arrays"
     assert found["data/stage/rows.jsonl"].startswith("other rows")
     assert compare_runs.compare_outputs(old_lock, old_lock, cache, root) == {}
+    # a file that only the new run wrote (read from the folder: the new listing is not cached)
+    (out / "extra.json").write_text("{}")
+    assert compare_runs.compare_outputs(old_lock, new_lock, cache, root)[
+        "data/stage/extra.json"] == "only in this run"
+    new_listing = [*listing, {"relpath": "extra.json", "md5": "00" * 16}]  # and from the cache
+    cached_lock = {"stages": {"s": {"outs": [{"path": "data/stage", "md5": _cache_put(
+        cache, json.dumps(new_listing).encode(), ".dir")}]}}}
+    (out / "extra.json").unlink()
+    assert compare_runs.compare_outputs(old_lock, cached_lock, cache, root)[
+        "data/stage/extra.json"] == "only in this run"
