@@ -5,7 +5,8 @@
 # slice's data stays in .slice/ (ignored), which the warm machine keeps for the next call.
 #   1: carry .gl .devwheels/a: with LORA=1 (carry .devwheels/p too) call 3's LoRA run first;
 #      `robmrag bench sim` on 16 workers (BENCH_N=0: not); the paper profile's assets and test
-#      set, then the KB's simulated trials (the kb stage stops at its features, whose encoders
+#      set (or, where .slice/testset/episodes.jsonl and trials.jsonl are carried, a test set
+#      built beforehand on another machine, only the assets), then the KB's simulated trials (the kb stage stops at its features, whose encoders
 #      come in call 2; every finished trial is in its log)
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
@@ -44,7 +45,9 @@ case $call in
     [ "${LORA:-0}" = 1 ] && lora "${LORA_SECONDS:-240}"
     [ "${BENCH_N:-2}" -gt 0 ] && timeout 120 python3 -m robmrag.cli bench sim --workers 16 \
       --n "${BENCH_N:-2}" --fresh 2 2>&1 | tee "$OUT/bench_sim.log"
-    slice 200 assets,testset
+    # a test set built elsewhere and carried (.slice/testset/{episodes,trials}.jsonl: the
+    # evaluations read only those) is used as it is; the assets are rebuilt (deterministic)
+    if [ -f .slice/testset/episodes.jsonl ]; then slice 120 assets; else slice 200 assets,testset; fi
     slice "${KB_SECONDS:-270}" kb
     ;;
   2)
