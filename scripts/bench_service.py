@@ -3,8 +3,10 @@
 ``--workers`` worker processes each encode ``--queries`` single observations (image and dense
 features, what one retrieval query needs), either with their own encoders (the in-worker path:
 one copy of the models per worker) or through one :class:`robmrag.serve.inference.InferenceService`
-that batches their concurrent requests. Writes the wall times, queries/s, the per-part batch
-sizes and call times the service reached, and the machine.
+that batches their concurrent requests, and with ``--replicas 2 4 ...`` through that many copies
+of the service (``serve.replicas``: each worker's requests go to one copy, by process id). Writes
+the wall times, queries/s, the per-part batch sizes and call times the service reached (and the
+items each replica served), and the machine.
 
     python scripts/bench_service.py reports/metrics/bench_service_cpu.json --workers 2 --queries 24
 """
@@ -61,9 +63,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--queries", type=int, default=24, help="per worker")
     ap.add_argument("--max-batch", type=int, default=8)
     ap.add_argument("--max-wait-ms", type=float, default=5.0)
+    ap.add_argument("--replicas", type=int, nargs="+", default=[1],
+                    help="service copies to time (1: the one service; each count a run)")
     args = ap.parse_args(argv)
     from robmrag.config import load_params
-    from robmrag.serve.inference import InferenceService, encoder_parts
+    from robmrag.serve.inference import InferenceService, ReplicatedService, encoder_parts
 
     _, P = load_params(args.params)
     enc = P.encoders.as_dict()
@@ -83,18 +87,32 @@ def main(argv: list[str] | None = None) -> None:
                                       for s in range(args.workers)])
     res["in_worker"] = {"torch_threads_per_worker": threads, "wall_s_max": round(max(walls), 3),
                         "queries_per_s": round(args.workers * args.queries / max(walls), 2)}
-    with InferenceService(encoder_parts, ({k: enc[k] for k in ("image", "dense")},),
-                          max_batch=args.max_batch, max_wait_s=args.max_wait_ms / 1e3,
-                          torch_threads=cores) as svc:
-        client = svc.client()
-        client.call("image", _images(1, 99))  # warm-up
-        client.call("dense", _images(1, 99))
-        with ctx.Pool(args.workers) as pool:
-            walls = pool.map(_through_service, [(client, args.queries, s)
-                                                for s in range(args.workers)])
-        res["service"] = {"torch_threads": cores, "wall_s_max": round(max(walls), 3),
-                          "queries_per_s": round(args.workers * args.queries / max(walls), 2),
-                          "parts": svc.stats()}
+    parts_args = ({k: enc[k] for k in ("image", "dense")},)
+    for n in args.replicas:
+        svc_threads = max(1, cores // n)
+
+        def make(_: int, t: int = svc_threads) -> InferenceService:
+            return InferenceService(encoder_parts, parts_args, max_batch=args.max_batch,
+                                    max_wait_s=args.max_wait_ms / 1e3, torch_threads=t)
+
+        with ReplicatedService(make, n) as svc:
+            for replica in svc.services:  # warm-up, every copy
+                replica.client().call("image", _images(1, 99))
+                replica.client().call("dense", _images(1, 99))
+            client = svc.client()
+            with ctx.Pool(args.workers) as pool:
+                walls = pool.map(_through_service, [(client, args.queries, s)
+                                                    for s in range(args.workers)])
+            run = {"replicas": n, "torch_threads": svc_threads,
+                   "wall_s_max": round(max(walls), 3),
+                   "queries_per_s": round(args.workers * args.queries / max(walls), 2),
+                   "parts": svc.stats(),
+                   "items_per_replica": {k: [r[k]["items"] for r in svc.replica_stats()]
+                                         for k in ("image", "dense")}}
+        # "service": the one service (as before replicas existed); every count under its own key
+        if n == 1:
+            res["service"] = run
+        res.setdefault("service_replicas", {})[str(n)] = run
     print(json.dumps(res, indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2) + "\n")
