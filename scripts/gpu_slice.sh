@@ -6,8 +6,9 @@
 #   1: carry .gl .devwheels/a: with LORA=1 (carry .devwheels/p too) call 3's LoRA run first;
 #      `robmrag bench sim` on 16 workers (BENCH_N=0: not); the paper profile's assets and test
 #      set (or, where .slice/testset/episodes.jsonl and trials.jsonl are carried, a test set
-#      built beforehand on another machine, only the assets), then the KB's simulated trials (the kb stage stops at its features, whose encoders
-#      come in call 2; every finished trial is in its log)
+#      built beforehand on another machine, only the assets), then the KB's simulated trials
+#      (the kb stage stops at its features, whose encoders come in call 2; every finished
+#      trial is in its log)
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
 #      come); with LORA=1 (carry .devwheels/p too) then call 3's LoRA run
