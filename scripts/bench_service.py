@@ -97,8 +97,10 @@ def main(argv: list[str] | None = None) -> None:
 
         with ReplicatedService(make, n) as svc:
             for replica in svc.services:  # warm-up, every copy
-                replica.client().call("image", _images(1, 99))
-                replica.client().call("dense", _images(1, 99))
+                warm = replica.client()
+                warm.call("image", _images(1, 99))
+                warm.call("dense", _images(1, 99))
+                warm.close()
             client = svc.client()
             with ctx.Pool(args.workers) as pool:
                 walls = pool.map(_through_service, [(client, args.queries, s)
