@@ -8,8 +8,9 @@ family; this script shows, per category, how near the distance lets two families
 - ``min_cross_family``: the smallest distance between two instances of different families (any
   splits), and the parameters that contribute most to it;
 - ``test_vs_kb_min`` / ``test_vs_kb_below``: each test instance's nearest KB candidate (every
-  train instance, and the stand-ins under ``KB_DIR/standin_assets``) as the kb stage computes it
-  (:func:`robmrag.assets.similarity.nearest`), its minimum and how many fall below the threshold;
+  train instance, and the stand-ins under ``KB_DIR/standin_assets``) by the kb stage's rule
+  (:func:`robmrag.assets.similarity.nearest`), its minimum and how many fall below the threshold
+  (the kb stage compares with the instances its KB holds, all of them only in a large KB);
 - ``min_cross_family_grouped``: the same minimum when the entries of one list parameter
   (``extent[0..2]``, ``part_layout[0..5]``) are averaged into one term before the mean, a
   candidate rule against the dilution of a family's trait by many near-constant entries.
@@ -27,6 +28,7 @@ import argparse
 import itertools
 import json
 import math
+import sys
 from collections import defaultdict
 from collections.abc import Mapping
 from pathlib import Path
@@ -88,7 +90,7 @@ def category_report(instances: Mapping[str, dict[str, Any]], threshold: float) -
                                               f"{b} ({instances[b]['family']})"],
             "n_params": len(terms),
             "largest_terms": {k: round(v, 3) for k, v in
-                              sorted(terms.items(), key=lambda kv: -kv[1])[:4]}}
+                              sorted(terms.items(), key=lambda kv: (-kv[1], kv[0]))[:4]}}
         out["min_cross_family_grouped"] = round(best_grouped, 4)
     return out
 
@@ -123,10 +125,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kb", type=Path, default=None, help="a kb stage's folder (its stand-ins)")
     ap.add_argument("--threshold", type=float, default=0.1, help="kb.twin_threshold")
     a = ap.parse_args(argv)
+    command = " ".join(["python scripts/family_distances.py",
+                        *(sys.argv[1:] if argv is None else argv)])
     cats = collect(a.assets_dir, a.kb)
     report = {c: category_report(v, a.threshold) for c, v in sorted(cats.items())}
     below = {c: r["test_vs_kb_below"] for c, r in report.items() if r["test_vs_kb_below"]}
-    a.out.write_text(json.dumps({"assets_dir": str(a.assets_dir), "kb_dir": str(a.kb),
+    a.out.write_text(json.dumps({"command": command, "assets_dir": str(a.assets_dir),
+                                 "kb_dir": str(a.kb),
                                  "threshold": a.threshold, "test_vs_kb_below": below,
                                  "categories": report}, indent=1) + "\n")
     for c, r in sorted(report.items(), key=lambda kv: kv[1].get("min_cross_family", {})
