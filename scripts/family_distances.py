@@ -37,6 +37,7 @@ from typing import Any
 import pandas as pd
 
 from robmrag.assets.similarity import flatten_params, nearest, param_distance, parameter_ranges
+from robmrag.kb.split_report import _params as asset_params  # the split report's reader
 
 
 def contributions(a: Mapping[str, Any], b: Mapping[str, Any], ranges: Mapping[str, float]
@@ -53,10 +54,6 @@ def grouped(terms: Mapping[str, float]) -> float:
     for k, v in terms.items():
         groups[k.split("[")[0]].append(v)
     return sum(sum(v) / len(v) for v in groups.values()) / len(groups)
-
-
-def _meta(folder: Path) -> dict[str, Any]:
-    return json.loads((folder / "meta.json").read_text())["params"]
 
 
 def category_report(instances: Mapping[str, dict[str, Any]], threshold: float) -> dict[str, Any]:
@@ -105,15 +102,15 @@ def collect(assets_dir: Path, kb_dir: Path | None) -> dict[str, dict[str, dict[s
     index = pd.read_csv(index_file)
     cats: dict[str, dict[str, dict[str, Any]]] = defaultdict(dict)
     for row in index.itertuples():
-        params = _meta(assets_dir / str(row.path))  # an absolute path stays itself
+        params = asset_params(assets_dir / str(row.path))  # an absolute path stays itself
         cats[row.category][str(row.instance_id)] = {"params": params, "family": row.family,
                                                     "role": row.split}
     if kb_dir is not None:
         for meta in sorted(Path(kb_dir).glob("standin_assets/*/*/*/meta.json")):
             folder = meta.parent
-            params = _meta(folder)
+            params = asset_params(folder)
             cats[folder.parent.name][folder.name] = {"params": params,
-                                                     "family": params.get("family"),
+                                                     "family": (params or {}).get("family"),
                                                      "role": "standin"}
     return cats
 
