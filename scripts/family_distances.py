@@ -6,14 +6,15 @@ keeps whole families out of the KB, so a test instance's nearest KB instance is 
 family; this script shows, per category, how near the distance lets two families come:
 
 - ``min_cross_family``: the smallest distance between two instances of different families (any
-  splits), and the parameters that contribute most to it;
+  splits), and the named parameters that contribute most to it
+  (:func:`robmrag.assets.similarity.named_terms`: their mean is the distance);
 - ``test_vs_kb_min`` / ``test_vs_kb_below``: each test instance's nearest KB candidate (every
   train instance, and the stand-ins under ``KB_DIR/standin_assets``) by the kb stage's rule
   (:func:`robmrag.assets.similarity.nearest`), its minimum and how many fall below the threshold
   (the kb stage compares with the instances its KB holds, all of them only in a large KB);
-- ``min_cross_family_grouped``: the same minimum when the entries of one list parameter
-  (``extent[0..2]``, ``part_layout[0..5]``) are averaged into one term before the mean, a
-  candidate rule against the dilution of a family's trait by many near-constant entries.
+- ``min_cross_family_entry_mean``: the same minimum by the rule before it weighed named
+  parameters equally (the mean over flattened entries, which let a long list outweigh the rest),
+  for comparison.
 
 Usage (from the repository root)::
 
@@ -36,24 +37,21 @@ from typing import Any
 
 import pandas as pd
 
-from robmrag.assets.similarity import flatten_params, nearest, param_distance, parameter_ranges
+from robmrag.assets.similarity import (
+    flatten_params,
+    named_terms,
+    nearest,
+    param_distance,
+    parameter_ranges,
+    parameter_terms,
+)
 from robmrag.kb.split_report import _params as asset_params  # the split report's reader
 
 
-def contributions(a: Mapping[str, Any], b: Mapping[str, Any], ranges: Mapping[str, float]
-                  ) -> dict[str, float]:
-    """Each flattened parameter's term of ``param_distance(a, b, ranges)`` (their mean is it):
-    the library's rule on that parameter alone, 1 for a parameter only one of them has."""
-    return {k: param_distance({k: a[k]}, {k: b[k]}, ranges) if k in a and k in b else 1.0
-            for k in set(a) | set(b)}
-
-
-def grouped(terms: Mapping[str, float]) -> float:
-    """The mean of ``terms`` after averaging the entries ``name[i]`` of one list into one term."""
-    groups: dict[str, list[float]] = defaultdict(list)
-    for k, v in terms.items():
-        groups[k.split("[")[0]].append(v)
-    return sum(sum(v) / len(v) for v in groups.values()) / len(groups)
+def entry_mean(a: Mapping[str, Any], b: Mapping[str, Any], ranges: Mapping[str, float]) -> float:
+    """The rule before named parameters weighed the same: the mean over flattened entries."""
+    terms = parameter_terms(a, b, ranges)
+    return sum(terms.values()) / len(terms) if terms else math.nan
 
 
 def category_report(instances: Mapping[str, dict[str, Any]], threshold: float) -> dict[str, Any]:
@@ -62,13 +60,13 @@ def category_report(instances: Mapping[str, dict[str, Any]], threshold: float) -
     flat = {k: flatten_params(v["params"]) for k, v in instances.items()}
     ranges = parameter_ranges(list(flat.values()))
     best: tuple[float, str, str] = (math.inf, "", "")
-    best_grouped = math.inf
+    best_entry_mean = math.inf
     for a, b in itertools.combinations(sorted(flat), 2):
         if instances[a]["family"] == instances[b]["family"]:
             continue
         d = param_distance(flat[a], flat[b], ranges)
         best = min(best, (d, a, b))
-        best_grouped = min(best_grouped, grouped(contributions(flat[a], flat[b], ranges)))
+        best_entry_mean = min(best_entry_mean, entry_mean(flat[a], flat[b], ranges))
     test = {k: v["params"] for k, v in instances.items() if v["role"] == "test"}
     pool = {k: v["params"] for k, v in instances.items() if v["role"] != "test"}
     near = nearest(test, pool) if test and pool else {}
@@ -81,14 +79,14 @@ def category_report(instances: Mapping[str, dict[str, Any]], threshold: float) -
                                    if math.isfinite(d) and d < threshold)}
     if math.isfinite(best[0]):
         d, a, b = best
-        terms = contributions(flat[a], flat[b], ranges)
+        terms = named_terms(parameter_terms(flat[a], flat[b], ranges))
         out["min_cross_family"] = {
             "distance": round(d, 4), "pair": [f"{a} ({instances[a]['family']})",
                                               f"{b} ({instances[b]['family']})"],
             "n_params": len(terms),
             "largest_terms": {k: round(v, 3) for k, v in
                               sorted(terms.items(), key=lambda kv: (-kv[1], kv[0]))[:4]}}
-        out["min_cross_family_grouped"] = round(best_grouped, 4)
+        out["min_cross_family_entry_mean"] = round(best_entry_mean, 4)
     return out
 
 
@@ -135,8 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                        .get("distance", math.inf)):
         m = r.get("min_cross_family", {})
         print(f"{c:18s} {r['instances']:3d} instances, {len(r['families'])} families: min "
-              f"cross-family {m.get('distance', float('nan')):.3f} (grouped "
-              f"{r.get('min_cross_family_grouped', float('nan')):.3f}), test vs KB min "
+              f"cross-family {m.get('distance', float('nan')):.3f} (entry mean "
+              f"{r.get('min_cross_family_entry_mean', float('nan')):.3f}), test vs KB min "
               f"{r['test_vs_kb_min']}, below {a.threshold}: {len(r['test_vs_kb_below'])}")
     return 0
 

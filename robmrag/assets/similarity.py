@@ -3,10 +3,17 @@ parameters (``meta.json`` ``params``), for the split report and the near-twin le
 
 Parameters are flattened (``tank[1]``, ``rows`` as one string); the family label and the
 normalising ``rescale`` are left out, so that the distance measures geometry and structure, not
-names. A numeric parameter contributes ``|a - b| / range`` (its range over the category's
-instances being compared, capped at 1), a discrete one (handle kind, hinge side, part list) 0 or 1,
-and a parameter only one of them has 1. The distance is the mean over the union of parameters:
-0 for identical parameters, 1 for nothing in common.
+names. Each flattened entry has a term (:func:`parameter_terms`): a numeric one ``|a - b| / range``
+(its range over the category's instances being compared, capped at 1), a discrete one (handle
+kind, hinge side, part list) 0 or 1, and one that only one of them has 1. A named parameter's term
+is the mean of its entries' terms (``extent`` has 3 entries, ``part_layout`` 6 per part), and the
+distance is the mean over the union of named parameters: 0 for identical parameters, 1 for nothing
+in common. Every named quantity weighs the same, whatever its length: averaging the flattened
+entries instead let a long list outweigh everything else (a mouse's 16 part-layout entries against
+its 11 other terms) and diluted one family trait to at most 1/14 of a pair of pliers' distance.
+What tells two families apart must be a parameter for the distance to see it: the generators write
+such a trait (a washing machine's door outline, a door's inserts, a table's pedestals) into their
+parameters, never only into the family label.
 
 Folders without parameters (real PartNet-Mobility) get ``None``: the byte-level content hash of
 :mod:`robmrag.kb.leakage` is then the only check.
@@ -16,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -56,22 +64,41 @@ def parameter_ranges(flat: Sequence[Mapping[str, float | str]]) -> dict[str, flo
     return {k: max(v) - min(v) for k, v in vals.items()}
 
 
+def parameter_name(key: str) -> str:
+    """The named parameter a flattened entry belongs to: ``part_layout[3]`` -> ``part_layout``."""
+    return key.split("[", 1)[0]
+
+
+def parameter_terms(a: Mapping[str, float | str], b: Mapping[str, float | str],
+                    ranges: Mapping[str, float]) -> dict[str, float]:
+    """Each flattened entry's term in [0, 1] (see the module docstring), over the union of both."""
+    terms: dict[str, float] = {}
+    for k in set(a) | set(b):
+        if k not in a or k not in b:
+            terms[k] = 1.0
+        elif isinstance(a[k], float) and isinstance(b[k], float):
+            r = ranges.get(k, 0.0)
+            terms[k] = min(1.0, abs(a[k] - b[k]) / r) if r > 1e-12 else float(a[k] != b[k])
+        else:
+            terms[k] = float(a[k] != b[k])
+    return terms
+
+
+def named_terms(terms: Mapping[str, float]) -> dict[str, float]:
+    """The terms of :func:`parameter_terms` per named parameter: the mean of its entries."""
+    groups: dict[str, list[float]] = defaultdict(list)
+    for k, v in terms.items():
+        groups[parameter_name(k)].append(v)
+    return {k: sum(v) / len(v) for k, v in groups.items()}
+
+
 def param_distance(a: Mapping[str, float | str], b: Mapping[str, float | str],
                    ranges: Mapping[str, float]) -> float:
     """The normalised distance of two flattened parameter sets (see the module docstring)."""
-    keys = set(a) | set(b)
-    if not keys:
+    named = named_terms(parameter_terms(a, b, ranges))
+    if not named:
         return math.nan
-    total = 0.0
-    for k in keys:
-        if k not in a or k not in b:
-            total += 1.0
-        elif isinstance(a[k], float) and isinstance(b[k], float):
-            r = ranges.get(k, 0.0)
-            total += min(1.0, abs(a[k] - b[k]) / r) if r > 1e-12 else float(a[k] != b[k])
-        else:
-            total += float(a[k] != b[k])
-    return total / len(keys)
+    return sum(named.values()) / len(named)
 
 
 def nearest(queries: Mapping[str, Mapping[str, Any]], pool: Mapping[str, Mapping[str, Any]]

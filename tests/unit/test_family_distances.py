@@ -37,16 +37,14 @@ def _library(tmp_path: Path) -> tuple[Path, Path]:
     return assets, kb
 
 
-def test_terms_are_the_library_rule_and_grouping_averages_a_list() -> None:
+def test_the_old_entry_mean_is_reported_beside_the_library_rule() -> None:
     a = flatten_params({"jaw": 0.5, "layout": [1.0, 1.0, 1.0], "hinge": "left"})
     b = flatten_params({"jaw": 0.3, "layout": [1.0, 1.0, 2.0], "extra": 1.0})
     ranges = parameter_ranges([a, b])
-    terms = family_distances.contributions(a, b, ranges)
-    # the terms' mean is the library's distance: the script adds no rule of its own
-    assert sum(terms.values()) / len(terms) == pytest.approx(param_distance(a, b, ranges))
-    assert terms["hinge"] == terms["extra"] == 1.0 and terms["layout[0]"] == 0.0
-    # groups: jaw 1, layout mean 1/3, hinge 1, extra 1
-    assert family_distances.grouped(terms) == pytest.approx((1 + 1 / 3 + 1 + 1) / 4)
+    # entries: jaw 1, layout 0, 0, 1, hinge 1, extra 1 -> 4/6; named: jaw 1, layout 1/3, hinge 1,
+    # extra 1 -> the library's distance
+    assert family_distances.entry_mean(a, b, ranges) == pytest.approx(4 / 6)
+    assert param_distance(a, b, ranges) == pytest.approx((1 + 1 / 3 + 1 + 1) / 4)
 
 
 def test_a_cross_family_near_twin_is_found_and_written(tmp_path: Path) -> None:

@@ -250,7 +250,11 @@ def table(rng: np.random.Generator, family: str) -> ObjectModel:
     for y0, y1, z0, z1, rows, lab, cover in cells:
         _cell_grid(a, body, rng, D=Ds, y0=y0, y1=y1, z0=z0, z1=z1, t=t, rows=rows, column_label=lab, cover=cover, dividers=dividers, **common)
     a.robot.link(body).add(*dividers)
-    return a.build({"family": family, "width": W, "depth": D, "height": H, "handle": handle, "parts": [p.semantic for p in a.parts]})
+    # where the drawers sit, which only the family draws: under the top (an apron row's height) or
+    # in pedestals (their number and width)
+    placement = {"apron_height": hd} if layout == "drawer_row" else {"pedestal_width": pw}
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "handle": handle, "parts": [p.semantic for p in a.parts],
+                    "pedestals": 0 if layout == "drawer_row" else len(sides), **placement})
 
 
 @register_generator("Safe", ("cube_knob", "tall_bar", "wide_bar"))
@@ -320,7 +324,9 @@ def door(rng: np.random.Generator, family: str) -> ObjectModel:
         a, body, x_front=ft / 2, y0=-Wo / 2 + GAP, y1=Wo / 2 - GAP, z0=tb + GAP, z1=tb + Ho - GAP, t=ft,
         hinge=hinge, rgba=door_rgba, handle=handle, handle_rgba=handle_rgba, upper=u(rng, 1.4, 1.9), extra=panels,
     )
-    return a.build({"family": family, "width": Wo, "height": Ho, "frame_width": fw, "frame_depth": fd, "hinge": hinge, "handle": handle})
+    inserts = [sh.name for sh in panels]  # what the family adds to the leaf: raised panels, a pane
+    return a.build({"family": family, "width": Wo, "height": Ho, "frame_width": fw, "frame_depth": fd, "hinge": hinge, "handle": handle,
+                    "inserts": inserts})
 
 
 #: The door layouts of a refrigerator family, top to bottom.
@@ -458,10 +464,11 @@ def washing_machine(rng: np.random.Generator, family: str) -> ObjectModel:
     shapes.append(cylinder(r * 0.85, 0.004, (-D / 2 - 0.002, 0, zc), axis="x", name="drum", rgba=(0.2, 0.2, 0.22, 1.0)))
     body = a.body(shapes)
     ft = u(rng, 0.05, 0.08)
+    outline = "square" if family == "square_door" else "round"
     hinge = {"round_left": "left", "round_right": "right"}.get(family) or choice(rng, ["left", "right"])
     sgn = -1.0 if hinge == "left" else 1.0
     ring_rgba = choice(rng, [contrast(body_rgba, 0.3), color(rng, "metal"), body_rgba])
-    door = (cylinder(r, ft, (ft / 2, sgn * r, 0), axis="x", name="door", rgba=ring_rgba) if family != "square_door"
+    door = (cylinder(r, ft, (ft / 2, sgn * r, 0), axis="x", name="door", rgba=ring_rgba) if outline == "round"
             else box((ft, 2 * r, 2 * r), (ft / 2, sgn * r, 0), name="door", rgba=ring_rgba))
     dshapes = [
         door,
@@ -474,7 +481,8 @@ def washing_machine(rng: np.random.Generator, family: str) -> ObjectModel:
         body, dshapes, semantic="door", joint_type="revolute", xyz=(x_front - ft, yh, zc),
         axis=(0.0, 0.0, sgn), upper=_door_upper(rng),
     )
-    return a.build({"family": family, "width": W, "depth": D, "height": H, "door_radius": r, "hinge": hinge})
+    return a.build({"family": family, "width": W, "depth": D, "height": H, "door_radius": r, "hinge": hinge,
+                    "door_outline": outline})
 
 
 @register_generator("Box", ("flush_lid", "overhang_tab", "chest"))
