@@ -26,10 +26,9 @@
 # parts run (SERVE_MODE, default service: one inference service holding the GPU for all workers)
 # and in how many copies (SERVE_REPLICAS, default 4: each copy does its share of the service's CPU
 # work, the preprocessing and the refinement's reconstruction and matching, beside the others).
-# Known blocker (reports/metrics/paper_kb_twin_check_cpu.json): with the current assets the
-# paper profile's kb stage fails its twin check by shape parameters (a larger KB does not help),
-# so call 2 stops before the evaluation; rehearse the kb stage on CPU (that file's command)
-# before a GPU run.
+# The paper profile's kb stage once failed its twin check by shape parameters
+# (reports/metrics/paper_kb_twin_check_cpu.json, the distance of the time); before a GPU run,
+# check the twin rule on the assets in seconds with scripts/family_distances.py (README).
 set -u
 call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3}
 . scripts/gpu_env.sh
