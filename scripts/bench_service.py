@@ -37,6 +37,9 @@ def _in_worker(args: tuple) -> float:
 
     torch.set_num_threads(threads)
     parts = encoder_parts({k: encoders[k] for k in ("image", "dense")})
+    warm = _images(1, 99)  # untimed, as every service replica's warm-up call
+    parts["image"](warm)
+    parts["dense"](warm)
     images = _images(n, seed)
     t0 = time.perf_counter()
     for im in images:
