@@ -12,13 +12,11 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import pandas as pd
 import pytest
 
-from robmrag.assets.library import standin_families
 from robmrag.config import load_params
-from robmrag.kb.external import generate_standin_assets
 from robmrag.stages.assets import run_assets
+from robmrag.stages.kb import plan_groups
 from tests.scripts import load_script
 
 pytestmark = pytest.mark.slow
@@ -33,14 +31,7 @@ def test_no_test_instance_has_a_near_twin_among_all_kb_candidates(profile: str,
     P = dataclasses.replace(P, base=dataclasses.replace(
         P.base, data_dir=str(tmp_path), reports_dir=str(tmp_path / "reports"), workers=1))
     run_assets(P)
-    index = pd.read_csv(tmp_path / "assets" / "index.csv")
-    for src, cats in (("robotic-standin", P.kb.robotic_standin_categories),
-                      ("internet-standin", P.kb.internet_standin_categories)):
-        for c in cats:
-            fams = standin_families(index, c)
-            if fams is None or fams:
-                generate_standin_assets(tmp_path / "kb", src, c,
-                                        P.kb.standin_instances_per_category, P.base.seed, fams)
+    plan_groups(P, tmp_path / "kb")  # the kb stage's stand-ins, generated as it generates them
     cats = family_distances.collect(tmp_path / "assets", tmp_path / "kb")
     report = {c: family_distances.category_report(v, P.kb.twin_threshold)
               for c, v in cats.items()}
