@@ -34,7 +34,7 @@ call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3}
 . scripts/gpu_env.sh
 export TORCH_EXTENSIONS_DIR="$PWD/.devsite/torch_extensions"
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" .slice
-OVR=(base.data_dir=.slice "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
+OVR=(base.data_dir=.slice base.reports_dir=.slice/reports "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
      "testset.episodes_per_category=${TESTSET_PER_CATEGORY:-70}"
      "encoders.text={name: wordllama, device: cpu}" "serve.mode=${SERVE_MODE:-service}"
      "serve.replicas=${SERVE_REPLICAS:-4}")
@@ -78,7 +78,7 @@ case $call in
     ;;
 esac
 cp .slice/call*.json "$OUT/" 2>/dev/null
-mkdir -p "$OUT/metrics"; cp reports/metrics/{testset,kb,evaluate_zero_shot}.json "$OUT/metrics/" 2>/dev/null
+mkdir -p "$OUT/metrics"; cp .slice/reports/metrics/{testset,kb,evaluate_zero_shot}.json "$OUT/metrics/" 2>/dev/null
 du -sh .slice/* 2>/dev/null | tee "$OUT/slice_sizes.txt"
 tar czf "/tmp/call$call.tar.gz" -C "$OUT" . && rm -rf "${OUT:?}"/* && mv "/tmp/call$call.tar.gz" "$OUT/"
 true
