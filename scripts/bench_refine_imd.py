@@ -1,0 +1,128 @@
+"""Where a served refinement's time goes: one K = 6 refinement at the paper profile's image size,
+split into lifting, rendering and the IMD_k scorer, and the scorer split into its own steps.
+
+The H100 slice (``reports/metrics/gpu_slice_zero_shot_h100.json``) gave a refinement median of
+484 ms, 271 of them in the IMD of its 7 candidates, although one dense encoder call of one picture
+takes 7.8 ms there (``bench_encoder_parts_gpu_h100.json``). This script times, on the machine it
+runs on and with the library's own functions, what that scorer does for each candidate
+(:func:`robmrag.evaluate.method.imd_scorer`): the dense features of the rendered picture, its
+foreground cells on the feature grid, and the nearest-neighbour matching against the query's
+cells (:func:`robmrag.retrieval.imd.instance_matching_distance`). The reference and the query
+are two views of the synthetic cabinet (:mod:`robmrag.refine.synthetic`) at the profile's
+``kb.feature_size`` and its first ``refine.k`` offsets. Usage (from the repository root)::
+
+    python scripts/bench_refine_imd.py OUT.json [--params profiles/paper.yaml] [--threads 1 2]
+
+``--threads``: torch threads, each in its own measurement (1 is an evaluation worker's or a
+service replica's share of the cores when there are as many workers as cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+
+def _median_ms(fn: Any, repeats: int) -> float:
+    """Median wall ms of ``repeats`` calls of ``fn`` after one untimed warm-up call."""
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return round(1e3 * float(np.median(ts)), 3)
+
+
+def measure(params: dict[str, Any], threads: int, repeats: int) -> dict[str, Any]:
+    """One row: the scorer's steps and one whole refinement, median ms, at ``threads``."""
+    from robmrag.encoders import build_dense_encoder, mask_to_grid
+    from robmrag.evaluate.method import _foreground, imd_scorer
+    from robmrag.refine.align import refine_reference
+    from robmrag.refine.gaussians import RGBDLifter
+    from robmrag.refine.render import intrinsics, render, to_uint8
+    from robmrag.refine.synthetic import cabinet, raycast, sphere_camera
+    from robmrag.retrieval.imd import instance_matching_distance, masked_cells
+
+    torch.set_num_threads(threads)
+    side = int(params["kb"]["feature_size"])
+    stride = int(params["refine"]["stride"])
+    dense_cfg = {k: v for k, v in params["encoders"]["dense"].items() if k != "name"}
+    dense_cfg["device"] = "cpu"
+    dense = build_dense_encoder(params["encoders"]["dense"]["name"], **dense_cfg)
+    boxes, markers = cabinet()
+    K = intrinsics(side, side)
+    ref = raycast(boxes, K, sphere_camera(math.pi * 1.1, 0.6, 4.0), side, side, markers)
+    query = raycast(boxes, K, sphere_camera(math.pi * 1.1 + 0.3, 0.6, 4.0), side, side, markers)
+    qf = dense.features([query.rgb])[0]
+    query_cells = masked_cells(qf, mask_to_grid(query.object_mask, tuple(qf.shape[1:])))
+    lifter = RGBDLifter(stride=stride, backend="cpu")
+    g = lifter.reconstruct(ref.rgb, ref.depth, ref.object_mask, K, ref.cam2world)
+    img = to_uint8(render(g, K, ref.cam2world, side, side, backend="cpu").rgb)
+    feats = dense.features([img])[0]
+    fg_grid = mask_to_grid(_foreground(img), tuple(feats.shape[1:]))
+    cand_cells = masked_cells(feats, fg_grid)
+    scorer = imd_scorer(dense, side, query_cells)
+    offsets = [tuple(o) for o in params["refine"]["offsets"][: int(params["refine"]["k"])]]
+
+    def refine() -> Any:
+        return refine_reference(ref, (side / 2, side / 2), (1, 0, 0), (0, 1, 0), None, scorer,
+                                reconstructor=lifter, centre=np.zeros(3), backend="cpu", offsets=offsets)
+
+    refine()  # warm-up
+    timings = refine().timings
+    return {
+        "threads": threads, "side_px": side, "lifter_stride": stride, "gaussians": len(g),
+        "query_cells": int(len(query_cells)), "candidate_cells": int(len(cand_cells)),
+        "feature_dim": int(feats.shape[0]),
+        "scorer_ms": _median_ms(lambda: scorer(img, None), repeats),
+        "dense_features_1_picture_ms": _median_ms(lambda: dense.features([img]), repeats),
+        "dense_features_7_pictures_one_call_ms": _median_ms(
+            lambda: dense.features([img] * 7), max(1, repeats // 2)),
+        "foreground_cells_ms": _median_ms(
+            lambda: masked_cells(feats, mask_to_grid(_foreground(img), tuple(feats.shape[1:]))),
+            repeats),
+        "nn_matching_ms": _median_ms(
+            lambda: instance_matching_distance(query_cells, cand_cells), repeats),
+        "refine_k_ms": _median_ms(refine, max(1, repeats // 2)),
+        "refine_parts_ms_one_run": {k: round(1e3 * v, 1) for k, v in timings.items()},
+        "candidates": len(refine().imds) + 1,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--params", type=Path, default=Path("profiles/paper.yaml"))
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeats", type=int, default=9)
+    a = ap.parse_args(argv)
+    params = yaml.safe_load(a.params.read_text())
+    rows = []
+    for n in a.threads:
+        row = measure(params, n, a.repeats)
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    res = {
+        "what": "median ms of a K-offset refinement's IMD scorer steps on CPU "
+                "(scripts/bench_refine_imd.py docstring), the synthetic cabinet",
+        "params": str(a.params), "machine": platform.processor() or platform.machine(),
+        "cpu_count": __import__("os").cpu_count(), "torch": torch.__version__,
+        "rows": rows,
+        "command": "python scripts/bench_refine_imd.py " + " ".join(argv or __import__("sys").argv[1:]),
+    }
+    a.out.write_text(json.dumps(res, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
