@@ -43,8 +43,27 @@ def _median_ms(fn: Any, repeats: int) -> float:
     return round(1e3 * float(np.median(ts)), 3)
 
 
-def measure(params: dict[str, Any], threads: int, repeats: int) -> dict[str, Any]:
-    """One row: the scorer's steps and one whole refinement, median ms, at ``threads``."""
+def scorer_steps(dense: Any, query_cells: np.ndarray, img: np.ndarray) -> dict[str, Any]:
+    """The IMD scorer's steps for one candidate picture, one at a time, as
+    :func:`robmrag.evaluate.method.imd_scorer` takes them (its picture already at the feature
+    size): the dense features, the foreground cells, the matching. Returns each step's output
+    (``imd`` is the scorer's value)."""
+    from robmrag.encoders import mask_to_grid
+    from robmrag.evaluate.method import _foreground
+    from robmrag.retrieval.imd import instance_matching_distance, masked_cells
+
+    feats = dense.features([img])[0]
+    fg = _foreground(img)
+    grid = mask_to_grid(fg, tuple(feats.shape[1:])) if fg.any() else None
+    cells = masked_cells(feats, grid)
+    return {"feats": feats, "cells": cells,
+            "imd": float(instance_matching_distance(query_cells, cells))}
+
+
+def measure(params: dict[str, Any], threads: int, repeats: int,
+            side: int | None = None) -> dict[str, Any]:
+    """One row: the scorer's steps and one whole refinement, median ms, at ``threads``
+    (``side``: the picture side instead of the profile's ``kb.feature_size``)."""
     from robmrag.encoders import build_dense_encoder, mask_to_grid
     from robmrag.evaluate.method import _foreground, imd_scorer
     from robmrag.refine.align import refine_reference
@@ -54,7 +73,7 @@ def measure(params: dict[str, Any], threads: int, repeats: int) -> dict[str, Any
     from robmrag.retrieval.imd import instance_matching_distance, masked_cells
 
     torch.set_num_threads(threads)
-    side = int(params["kb"]["feature_size"])
+    side = int(params["kb"]["feature_size"]) if side is None else int(side)
     stride = int(params["refine"]["stride"])
     dense_cfg = {k: v for k, v in params["encoders"]["dense"].items() if k != "name"}
     dense_cfg["device"] = "cpu"
@@ -68,10 +87,11 @@ def measure(params: dict[str, Any], threads: int, repeats: int) -> dict[str, Any
     lifter = RGBDLifter(stride=stride, backend="cpu")
     g = lifter.reconstruct(ref.rgb, ref.depth, ref.object_mask, K, ref.cam2world)
     img = to_uint8(render(g, K, ref.cam2world, side, side, backend="cpu").rgb)
-    feats = dense.features([img])[0]
-    fg_grid = mask_to_grid(_foreground(img), tuple(feats.shape[1:]))
-    cand_cells = masked_cells(feats, fg_grid)
+    steps = scorer_steps(dense, query_cells, img)
+    feats, cand_cells = steps["feats"], steps["cells"]
     scorer = imd_scorer(dense, side, query_cells)
+    if scorer(img, None) != steps["imd"]:
+        raise RuntimeError("bench_refine_imd: the steps timed here are not the scorer's")
     offsets = [tuple(o) for o in params["refine"]["offsets"][: int(params["refine"]["k"])]]
 
     def refine() -> Any:
@@ -105,11 +125,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--params", type=Path, default=Path("profiles/paper.yaml"))
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--side", type=int, default=None,
+                    help="picture side (default: the profile's kb.feature_size)")
     a = ap.parse_args(argv)
     params = yaml.safe_load(a.params.read_text())
     rows = []
     for n in a.threads:
-        row = measure(params, n, a.repeats)
+        row = measure(params, n, a.repeats, a.side)
         print(json.dumps(row), flush=True)
         rows.append(row)
     res = {
