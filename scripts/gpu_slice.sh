@@ -18,8 +18,9 @@
 #      Qwen2-VL's 2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
 #      `robmrag bench scaling` on 1..16 workers
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
-# default 300 of the profile's 1000: the largest KB whose trials fit beside the rest of a 30-minute
-# device budget), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
+# default 300 of the profile's 1000; on an H100 its 16,178 trials took about 750 s and its
+# features 134 s, which with the zero-shot evaluation fills most of a 30-minute device budget,
+# so a slice that also runs the All setting wants KB_PER_CATEGORY=100), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
 # and the text encoder: WordLlama (19 MB, in .devwheels/b with its own dependencies toml, pydantic,
 # pydantic-core, annotated-types and typing-inspection, which the GPU image lacks) instead of
 # MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN; and where RobMRAG's neural
@@ -29,11 +30,27 @@
 # The paper profile's kb stage once failed its twin check by shape parameters
 # (reports/metrics/paper_kb_twin_check_cpu.json, the distance of the time); before a GPU run,
 # check the twin rule on the assets in seconds with scripts/family_distances.py (README).
+# The slice's settings (SLICE_SETTINGS) that call 1 was given are kept in .slice/slice.env, and
+# calls 2 and 3 take them from there unless they set them themselves: a later call that forgot
+# KB_PER_CATEGORY once resumed the KB towards the default 300 instead of call 1's 100.
 set -u
 call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3}
+SLICE_SETTINGS=(KB_PER_CATEGORY TESTSET_PER_CATEGORY SERVE_MODE SERVE_REPLICAS)
+mkdir -p .slice
+if [ "$call" = 1 ]; then
+  : > .slice/slice.env
+  for v in "${SLICE_SETTINGS[@]}"; do
+    [ -n "${!v:-}" ] && printf '%s=%s\n' "$v" "${!v}" >> .slice/slice.env
+  done
+elif [ -f .slice/slice.env ]; then
+  while IFS='=' read -r k v; do
+    [ -n "$k" ] && [ -z "${!k:-}" ] && export "$k=$v"
+  done < .slice/slice.env
+fi
+for v in "${SLICE_SETTINGS[@]}"; do echo "slice setting $v=${!v:-(default)}"; done
 . scripts/gpu_env.sh
 export TORCH_EXTENSIONS_DIR="$PWD/.devsite/torch_extensions"
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" .slice
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 OVR=(base.data_dir=.slice base.reports_dir=.slice/reports "kb.sim_records_per_category=${KB_PER_CATEGORY:-300}"
      "testset.episodes_per_category=${TESTSET_PER_CATEGORY:-70}"
      "encoders.text={name: wordllama, device: cpu}" "serve.mode=${SERVE_MODE:-service}"
