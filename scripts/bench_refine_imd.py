@@ -14,7 +14,10 @@ are two views of the synthetic cabinet (:mod:`robmrag.refine.synthetic`) at the 
     python scripts/bench_refine_imd.py OUT.json [--params profiles/paper.yaml] [--threads 1 2]
 
 ``--threads``: torch threads, each in its own measurement (1 is an evaluation worker's or a
-service replica's share of the cores when there are as many workers as cores).
+service replica's share of the cores when there are as many workers as cores). The scorer is
+timed twice: as the library runs it (numpy's BLAS with the pool it sized at import, one thread
+per core, ``blas_threads``, beside torch's own pool) and with that pool capped to one thread
+(``scorer_blas1_ms``, through threadpoolctl).
 """
 
 from __future__ import annotations
@@ -41,6 +44,22 @@ def _median_ms(fn: Any, repeats: int) -> float:
         fn()
         ts.append(time.perf_counter() - t)
     return round(1e3 * float(np.median(ts)), 3)
+
+
+def _blas_threads() -> int | None:
+    """Threads of the BLAS library numpy loaded (``None`` when threadpoolctl cannot tell)."""
+    from threadpoolctl import threadpool_info
+
+    pools = [p["num_threads"] for p in threadpool_info() if p.get("user_api") == "blas"]
+    return max(pools) if pools else None
+
+
+def _with_blas_threads(n: int, fn: Any) -> Any:
+    """``fn()`` with every loaded BLAS pool limited to ``n`` threads."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=n, user_api="blas"):
+        return fn()
 
 
 def scorer_steps(dense: Any, query_cells: np.ndarray, img: np.ndarray) -> dict[str, Any]:
@@ -105,6 +124,11 @@ def measure(params: dict[str, Any], threads: int, repeats: int,
         "query_cells": int(len(query_cells)), "candidate_cells": int(len(cand_cells)),
         "feature_dim": int(feats.shape[0]),
         "scorer_ms": _median_ms(lambda: scorer(img, None), repeats),
+        # numpy's BLAS (the matching's matrix product) keeps its own thread pool, sized at import
+        # from the core count, whatever torch.set_num_threads says; capped here to one thread
+        "blas_threads": _blas_threads(),
+        "scorer_blas1_ms": _with_blas_threads(
+            1, lambda: _median_ms(lambda: scorer(img, None), repeats)),
         "dense_features_1_picture_ms": _median_ms(lambda: dense.features([img]), repeats),
         "dense_features_7_pictures_one_call_ms": _median_ms(
             lambda: dense.features([img] * 7), max(1, repeats // 2)),

@@ -41,4 +41,11 @@ def test_writes_a_row_per_thread_count(tmp_path: Path) -> None:
     for r in res["rows"]:
         assert r["side_px"] == 96 and r["candidates"] == 3  # tiny: refine.k = 2, plus the original
         assert r["dense_features_1_picture_ms"] > 0 and r["nn_matching_ms"] > 0
-        assert r["scorer_ms"] > 0 and r["refine_k_ms"] > 0
+        assert r["scorer_ms"] > 0 and r["refine_k_ms"] > 0 and r["scorer_blas1_ms"] > 0
+        assert r["blas_threads"] is None or r["blas_threads"] >= 1
+
+
+def test_blas_threads_are_capped_only_inside_the_block() -> None:
+    before = bench._blas_threads()
+    assert bench._with_blas_threads(1, bench._blas_threads) in (None, 1)
+    assert bench._blas_threads() == before
