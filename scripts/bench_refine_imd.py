@@ -25,7 +25,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -115,7 +117,7 @@ def measure(params: dict[str, Any], threads: int, repeats: int,
 
     def refine() -> Any:
         return refine_reference(ref, (side / 2, side / 2), (1, 0, 0), (0, 1, 0), None, scorer,
-                                reconstructor=lifter, centre=np.zeros(3), backend="cpu", offsets=offsets)
+                                offsets, reconstructor=lifter, centre=np.zeros(3), backend="cpu")
 
     refine()  # warm-up
     timings = refine().timings
@@ -162,9 +164,9 @@ def main(argv: list[str] | None = None) -> int:
         "what": "median ms of a K-offset refinement's IMD scorer steps on CPU "
                 "(scripts/bench_refine_imd.py docstring), the synthetic cabinet",
         "params": str(a.params), "machine": platform.processor() or platform.machine(),
-        "cpu_count": __import__("os").cpu_count(), "torch": torch.__version__,
+        "cpu_count": os.cpu_count(), "torch": torch.__version__,
         "rows": rows,
-        "command": "python scripts/bench_refine_imd.py " + " ".join(argv or __import__("sys").argv[1:]),
+        "command": "python scripts/bench_refine_imd.py " + " ".join(argv or sys.argv[1:]),
     }
     a.out.write_text(json.dumps(res, indent=2) + "\n")
     return 0

@@ -20,7 +20,8 @@
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000; on an H100 its 16,178 trials took about 750 s and its
 # features 134 s, which with the zero-shot evaluation fills most of a 30-minute device budget,
-# so a slice that also runs the All setting wants KB_PER_CATEGORY=100), the test episodes per category (TESTSET_PER_CATEGORY, default the profile's 70)
+# so a slice that also runs the All setting wants KB_PER_CATEGORY=100), the test episodes per
+# category (TESTSET_PER_CATEGORY, default the profile's 70)
 # and the text encoder: WordLlama (19 MB, in .devwheels/b with its own dependencies toml, pydantic,
 # pydantic-core, annotated-types and typing-inspection, which the GPU image lacks) instead of
 # MiniLM, whose 88 MB weights cannot travel in one call beside SAPIEN; and where RobMRAG's neural

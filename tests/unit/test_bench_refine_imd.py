@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from tests.scripts import ROOT, load_script
 
@@ -37,9 +38,10 @@ def test_writes_a_row_per_thread_count(tmp_path: Path) -> None:
     bench.main([str(out), "--params", str(ROOT / "profiles/tiny.yaml"), "--threads", "1", "2",
                 "--repeats", "1", "--side", "96"])
     res = json.loads(out.read_text())
+    k = yaml.safe_load((ROOT / "profiles/tiny.yaml").read_text())["refine"]["k"]
     assert [r["threads"] for r in res["rows"]] == [1, 2]
     for r in res["rows"]:
-        assert r["side_px"] == 96 and r["candidates"] == 3  # tiny: refine.k = 2, plus the original
+        assert r["side_px"] == 96 and r["candidates"] == k + 1  # the K offsets and the original
         assert r["dense_features_1_picture_ms"] > 0 and r["nn_matching_ms"] > 0
         assert r["scorer_ms"] > 0 and r["refine_k_ms"] > 0 and r["scorer_blas1_ms"] > 0
         assert r["blas_threads"] is None or r["blas_threads"] >= 1
