@@ -28,24 +28,13 @@ import math
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 import yaml
-
-
-def _median_ms(fn: Any, repeats: int) -> float:
-    """Median wall ms of ``repeats`` calls of ``fn`` after one untimed warm-up call."""
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return round(1e3 * float(np.median(ts)), 3)
+from bench_encoder_parts import _median_ms  # scripts/ is sys.path[0] of a script
 
 
 def _blas_threads() -> int | None:
@@ -120,7 +109,7 @@ def measure(params: dict[str, Any], threads: int, repeats: int,
                                 offsets, reconstructor=lifter, centre=np.zeros(3), backend="cpu")
 
     refine()  # warm-up
-    timings = refine().timings
+    one_run = refine()
     return {
         "threads": threads, "side_px": side, "lifter_stride": stride, "gaussians": len(g),
         "query_cells": int(len(query_cells)), "candidate_cells": int(len(cand_cells)),
@@ -140,8 +129,8 @@ def measure(params: dict[str, Any], threads: int, repeats: int,
         "nn_matching_ms": _median_ms(
             lambda: instance_matching_distance(query_cells, cand_cells), repeats),
         "refine_k_ms": _median_ms(refine, max(1, repeats // 2)),
-        "refine_parts_ms_one_run": {k: round(1e3 * v, 1) for k, v in timings.items()},
-        "candidates": len(refine().imds) + 1,
+        "refine_parts_ms_one_run": {k: round(1e3 * v, 1) for k, v in one_run.timings.items()},
+        "candidates": len(one_run.imds) + 1,
     }
 
 
