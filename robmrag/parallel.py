@@ -59,9 +59,19 @@ def threads_per_worker(workers: int) -> int:
 
 def cap_threads(n: int) -> None:
     """Limit this process's torch / OpenMP / BLAS threads to ``n`` (so workers do not
-    oversubscribe the cores); a no-op for libraries not yet imported beyond the env vars."""
+    oversubscribe the cores).
+
+    The ``*_NUM_THREADS`` variables size the pools of libraries loaded from now on; the pools of
+    those already loaded are capped through threadpoolctl. That second part matters: OpenBLAS
+    sizes its pool, one thread per core, when numpy is imported, and a worker's task module has
+    imported numpy before its initializer runs (on 16 cores each of 16 workers held a 16-thread
+    pool; at 2 torch threads the IMD scorer took 120 ms with it and 47 ms capped to 1).
+    """
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = str(n)
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=n)  # not as a context: the limits stay for the process's life
     try:
         import torch
 

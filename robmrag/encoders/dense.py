@@ -141,10 +141,9 @@ class EfficientNetLite0DenseEncoder(DenseEncoder):
         wanted = set(self.levels)
         with torch.inference_mode():
             for i in range(0, len(imgs), self.batch_size):
-                x = to_tensor(
-                    imgs[i : i + self.batch_size], _effnet.MEAN_255, _effnet.STD_255, scale=1.0
-                )
-                maps = _effnet.forward_endpoints(self.model, x.to(self.device), wanted)
+                x = to_tensor(imgs[i : i + self.batch_size], _effnet.MEAN_255, _effnet.STD_255,
+                              scale=1.0, device=self.device)
+                maps = _effnet.forward_endpoints(self.model, x, wanted)
                 size = maps[self.levels[0]].shape[-2:]
                 parts = []
                 for lvl, scale in zip(self.levels, self.level_scales, strict=True):
@@ -257,7 +256,7 @@ class DINOv2DenseEncoder(DenseEncoder):
         out: list[np.ndarray] = []
         with torch.inference_mode():
             for i in range(0, len(imgs), self.batch_size):
-                x = to_tensor(imgs[i : i + self.batch_size], self.mean, self.std).to(self.device)
+                x = to_tensor(imgs[i : i + self.batch_size], self.mean, self.std, device=self.device)
                 if self.layer == -1:
                     tokens = self.model(pixel_values=x).last_hidden_state
                 else:

@@ -74,7 +74,7 @@ class EfficientNetLite0ImageEncoder(ImageEncoder):
                     resize_image(im, self.image_size, self.resize_mode)
                     for im in imgs[i : i + self.batch_size]
                 ]
-                x = to_tensor(chunk, _effnet.MEAN_255, _effnet.STD_255, scale=1.0).to(self.device)
+                x = to_tensor(chunk, _effnet.MEAN_255, _effnet.STD_255, scale=1.0, device=self.device)
                 fmap = _effnet.forward_endpoints(self.model, x, {"head"})["head"]
                 out.append(fmap.mean(dim=(2, 3)).float().cpu().numpy())
         return l2_normalize(np.concatenate(out, axis=0))
@@ -222,7 +222,7 @@ class OpenCLIPImageEncoder(ImageEncoder):
         chunk = [
             resize_image(im, self.image_size, self.resize_mode, self.interpolation) for im in imgs
         ]
-        x = to_tensor(chunk, self.mean, self.std).to(self.device)
+        x = to_tensor(chunk, self.mean, self.std, device=self.device)
         dtype = next(self.model.parameters()).dtype
         feats = self.model.encode_image(x.to(dtype))
         return torch.nn.functional.normalize(feats.float(), dim=-1).cpu().numpy()

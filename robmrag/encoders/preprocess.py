@@ -8,7 +8,7 @@ torchvision cannot be imported beside the project's CPU torch (see ``_open_clip_
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from PIL import Image
@@ -94,22 +94,31 @@ def to_tensor(
     mean: Sequence[float],
     std: Sequence[float],
     scale: float = 255.0,
+    device: Any = None,
 ):  # -> torch.Tensor (kept untyped here so that importing this module does not import torch)
     """Stack HxWx3 uint8 images into a normalised ``(N, 3, H, W)`` float32 tensor.
+
+    The pictures travel as uint8 and are normalised where the model runs: on a GPU the
+    arithmetic is the GPU's (a 7-picture dense batch spent 23 of its 32 ms in CPU
+    normalisation on an H100 machine, ``reports/metrics/bench_encoder_parts_gpu_h100.json``).
+    Each step is one correctly rounded float32 operation, so the values do not depend on where.
 
     Args:
         images: Same-size HxWx3 uint8 arrays.
         mean: Per-channel mean in the ``[0, 255 / scale]`` range.
         std: Per-channel std in the same range.
         scale: Pixel values are divided by this first (255 gives ``[0, 1]``).
+        device: Where the tensor is made (default: CPU).
 
     Returns:
-        ``torch.Tensor`` of shape ``(N, 3, H, W)``: ``(x / scale - mean) / std``.
+        ``torch.Tensor`` of shape ``(N, 3, H, W)`` on ``device``: ``(x / scale - mean) / std``.
     """
     import torch
 
-    batch = np.stack([np.asarray(im) for im in images]).astype(np.float32) / float(scale)
-    m = np.asarray(mean, dtype=np.float32).reshape(1, 1, 1, 3)
-    s = np.asarray(std, dtype=np.float32).reshape(1, 1, 1, 3)
-    batch = (batch - m) / s
-    return torch.from_numpy(np.ascontiguousarray(batch.transpose(0, 3, 1, 2)))
+    batch = torch.from_numpy(np.ascontiguousarray(np.stack([np.asarray(im) for im in images])))
+    if device is not None:
+        batch = batch.to(device)
+    x = batch.to(torch.float32) / float(scale)
+    m = torch.tensor(list(mean), dtype=torch.float32, device=x.device).reshape(1, 1, 1, 3)
+    s = torch.tensor(list(std), dtype=torch.float32, device=x.device).reshape(1, 1, 1, 3)
+    return ((x - m) / s).permute(0, 3, 1, 2).contiguous()

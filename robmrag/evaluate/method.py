@@ -22,7 +22,7 @@ the arrow), up = -pull, forward orthogonal to up in the image plane.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -89,25 +89,48 @@ def _foreground(img: np.ndarray, level: int = 245) -> np.ndarray:
     return np.any(img < level, axis=-1)
 
 
-def imd_scorer(dense: Any, feature_size: int, query_cells: Any
-               ) -> Callable[[np.ndarray, Any], float]:
-    """``imd(candidate_image, _target)``: the instance-matching distance of a rendered
+class IMDScorer:
+    """``scorer(candidate_image, _target)``: the instance-matching distance of a rendered
     candidate to the query's masked dense cells (the IMD_k of refinement), its foreground the
-    non-white pixels."""
-    from robmrag.encoders import mask_to_grid
-    from robmrag.retrieval.imd import instance_matching_distance, masked_cells
+    non-white pixels; :meth:`many` gives several candidates' distances from one dense call."""
 
-    def imd(img: np.ndarray, _target: Any) -> float:
+    def __init__(self, dense: Any, feature_size: int, query_cells: Any) -> None:
+        self.dense, self.feature_size, self.query_cells = dense, feature_size, query_cells
+
+    def _square(self, img: np.ndarray) -> np.ndarray:
         from PIL import Image
 
-        sq = img if img.shape[:2] == (feature_size, feature_size) else np.asarray(
-            Image.fromarray(img).resize((feature_size, feature_size), Image.BILINEAR))
-        feats = dense.features([sq])[0]
+        side = self.feature_size
+        return img if img.shape[:2] == (side, side) else np.asarray(
+            Image.fromarray(img).resize((side, side), Image.BILINEAR))
+
+    def _distance(self, sq: np.ndarray, feats: np.ndarray) -> float:
+        from robmrag.encoders import mask_to_grid
+        from robmrag.retrieval.imd import instance_matching_distance, masked_cells
+
         fg = _foreground(sq)
         grid = mask_to_grid(fg, tuple(feats.shape[1:])) if fg.any() else None
-        return float(instance_matching_distance(query_cells, masked_cells(feats, grid)))
+        return float(instance_matching_distance(self.query_cells, masked_cells(feats, grid)))
 
-    return imd
+    def many(self, imgs: Sequence[np.ndarray], _target: Any = None) -> list[float]:
+        squares = [self._square(img) for img in imgs]
+        feats = self.dense.features(squares)
+        return [self._distance(sq, f) for sq, f in zip(squares, feats, strict=True)]
+
+    def __call__(self, img: np.ndarray, _target: Any = None) -> float:
+        return self.many([img])[0]
+
+
+def imd_scorer(dense: Any, feature_size: int, query_cells: Any) -> IMDScorer:
+    """The IMD_k scorer of a refinement (:class:`IMDScorer`)."""
+    return IMDScorer(dense, feature_size, query_cells)
+
+
+def batches_candidates(dense: Any) -> bool:
+    """Whether a refinement scores its K + 1 candidates in one dense call: on a GPU, where one
+    call of 7 pictures took 32 ms against 7 x 7.8 ms (H100), not on CPU, where it took 862 ms
+    against 7 x 52 ms (2 cores; ``scripts/bench_encoder_parts.py``)."""
+    return str(getattr(dense, "device", "cpu")).startswith("cuda")
 
 
 def refine_view(P: Any, view: RefView, contact_px: tuple[float, float], up: np.ndarray,
@@ -119,9 +142,10 @@ def refine_view(P: Any, view: RefView, contact_px: tuple[float, float], up: np.n
     from robmrag.refine.align import refine_reference
 
     centre = np.zeros(3) if P.refine.centre == "origin" else None
-    return refine_reference(view, contact_px, up, fwd, None,
-                            imd_scorer(dense, feature_size, query_cells), offsets,
-                            centre=centre, backend=P.refine.backend, reconstructor=lifter)
+    scorer = imd_scorer(dense, feature_size, query_cells)
+    return refine_reference(view, contact_px, up, fwd, None, scorer, offsets,
+                            centre=centre, backend=P.refine.backend, reconstructor=lifter,
+                            imd_many=scorer.many if batches_candidates(dense) else None)
 
 
 def robmrag_parts(P: Any, spec: MethodSpec) -> dict[str, Any]:
@@ -139,6 +163,7 @@ def robmrag_parts(P: Any, spec: MethodSpec) -> dict[str, Any]:
 
     class _Dense:  # the part as an encoder for the IMD of refinement
         features = staticmethod(dense.fn)
+        device = dense.device
 
     lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
 

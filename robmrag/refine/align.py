@@ -269,6 +269,7 @@ def refine_reference(
     require_visible: bool = True,
     visibility_tol: float = 0.02,
     annotate_for_imd: bool = False,
+    imd_many: Callable[[list[np.ndarray], Any], Sequence[float]] | None = None,
 ) -> RefinementResult:
     """Re-render the reference under K small rotations and keep the view closest to the target.
 
@@ -297,6 +298,9 @@ def refine_reference(
         visibility_tol: Relative depth tolerance of the occlusion test.
         annotate_for_imd: Draw the contact dot on every candidate before scoring (the released
             IMD compares against ``rag_example.png``, which carries the red dot).
+        imd_many: ``imd_many(candidate_images, target) -> distances``, the same distances as
+            ``imd_fn`` for several candidates in one call (one batched feature pass on a GPU);
+            given, every scored candidate goes through it at once, after all are rendered.
 
     Returns:
         The :class:`RefinementResult`.
@@ -334,40 +338,44 @@ def refine_reference(
     be = resolve_backend(backend)
     rotations = candidate_rotations(offsets, c2w, ctr)
 
-    def score(img: np.ndarray, pose: Pose) -> float:
+    def score(imgs: list[np.ndarray], poses: list[Pose]) -> list[float]:
         if annotate_for_imd:
-            img = draw_pose(img, pose[0], None, None, K)
+            imgs = [draw_pose(img, pose[0], None, None, K)
+                    for img, pose in zip(imgs, poses, strict=True)]
         t = time.perf_counter()
-        val = float(imd_fn(img, target))
+        vals = (imd_many(imgs, target) if imd_many is not None and len(imgs) > 1
+                else [imd_fn(img, target) for img in imgs])
         timings["imd"] += time.perf_counter() - t
-        return val
+        return [float(v) for v in vals]
 
     if compare_rendered_original:
         t = time.perf_counter()
         r0 = render(gaussians, K, c2w, w, h, backend=be, background=background)
         timings["render"] += time.perf_counter() - t
-        imd_orig = score(to_uint8(r0.rgb), (contact0, up0, fwd0))
+        original = to_uint8(r0.rgb)
     else:
-        imd_orig = score(np.asarray(reference.rgb), (contact0, up0, fwd0))
+        original = np.asarray(reference.rgb)
 
     d0 = depth_at(reference.depth, contact0)
     p_w = c2w[:3, :3] @ backproject(np.asarray(contact0), d0, K) + c2w[:3, 3]
     w2c = invert_pose(c2w)
-    views, depths, poses, visible, imds = [], [], [], [], []
+    views, depths, poses, visible = [], [], [], []
     for R in rotations:
         t = time.perf_counter()
         rr = render(gaussians.rotated(R, ctr), K, c2w, w, h, backend=be, background=background)
         timings["render"] += time.perf_counter() - t
         pose = transform_pose(contact0, up0, fwd0, d0, K, c2w, R, ctr)
         pk_depth = float((w2c[:3, :3] @ (R @ (p_w - ctr) + ctr) + w2c[:3, 3])[0])
-        vis = _contact_visible(pose, pk_depth, rr.depth, rr.alpha, visibility_tol)
-        img = to_uint8(rr.rgb)
-        imd = score(img, pose) if (vis or not require_visible) else float("inf")
-        views.append(img)
+        views.append(to_uint8(rr.rgb))
         depths.append(rr.depth)
         poses.append(pose)
-        visible.append(vis)
-        imds.append(imd)
+        visible.append(_contact_visible(pose, pk_depth, rr.depth, rr.alpha, visibility_tol))
+    scored = [k for k, vis in enumerate(visible) if vis or not require_visible]
+    imd_orig, *vals = score([original] + [views[k] for k in scored],
+                            [(contact0, up0, fwd0)] + [poses[k] for k in scored])
+    imds = [float("inf")] * len(views)
+    for k, v in zip(scored, vals, strict=True):
+        imds[k] = v
     best = int(np.argmin(imds))
     chosen = best if imds[best] < imd_orig else -1
     if chosen == -1:

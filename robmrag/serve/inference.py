@@ -103,10 +103,12 @@ class ServedParts:
 
 
 def _set_threads(torch_threads: int | None) -> None:
+    """The service's threads: torch's and, at the same count, every BLAS / OpenMP pool's
+    (:func:`robmrag.parallel.cap_threads`)."""
     if torch_threads is not None:
-        import torch
+        from robmrag.parallel import cap_threads
 
-        torch.set_num_threads(torch_threads)
+        cap_threads(torch_threads)
 
 
 def _handle(conn: Connection, served: ServedParts, stop: threading.Event) -> None:

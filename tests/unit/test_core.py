@@ -3,18 +3,27 @@
 from __future__ import annotations
 
 import io
+import os
 
+import numpy as np  # imported before a worker's initializer runs, as an evaluation task's is
 import pytest
 
 from robmrag.config import BaseConfig, build_section, params_from_dict
 from robmrag.errors import ConfigError
-from robmrag.parallel import WorkerPool, run_tasks
+from robmrag.parallel import WorkerPool, run_tasks, threads_per_worker
 from robmrag.progress import Progress
 from robmrag.stages.testset import plan_round
 
 
 def _square_plus_seed(x: int) -> int:
     return x * x + 1
+
+
+def _blas_threads(_: int) -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    assert np.ones(1).sum() == 1  # numpy's BLAS is loaded
+    return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
 
 
 def test_tuple_fields_are_coerced_and_checked() -> None:
@@ -57,6 +66,14 @@ def test_worker_pool_serves_several_batches() -> None:
         a = dict(pool.imap([1, 2]))
         b = dict(pool.imap([3]))
     assert a == {0: 2, 1: 5} and b == {0: 10}
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: every pool has one thread")
+def test_a_workers_loaded_blas_pool_gets_its_share_of_the_cores() -> None:
+    # OpenBLAS sizes its pool (one thread per core) when numpy is imported, before the worker's
+    # thread cap; the cap must reach the loaded pool, not only the environment variables
+    pools = [n for _, got in run_tasks(_blas_threads, range(2), workers=2) for n in got]
+    assert pools and set(pools) == {threads_per_worker(2)}
 
 
 def test_plan_round_continues_each_category_in_trial_order() -> None:

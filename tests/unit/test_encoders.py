@@ -443,3 +443,16 @@ def test_weights_package_missing_or_missing_a_dependency_say_which(tmp_path, mon
                        match="installed but .* 'robmrag_absent_dependency' is missing"):
         import_weights_package("robmrag_fake_weights", "fake weights", "pip install fake")
     assert import_weights_package("json", "json", "-").dumps([1]) == "[1]"
+
+
+def test_to_tensor_normalises_uint8_pictures_exactly_as_the_float32_formula() -> None:
+    import torch
+
+    imgs = [_image(5, 40, 30), _image(6, 40, 30)]
+    mean, std = (123.7, 116.3, 103.5), (58.4, 57.1, 57.4)
+    for scale in (1.0, 255.0):
+        x = np.stack(imgs).astype(np.float32) / np.float32(scale)
+        want = ((x - np.float32(mean)) / np.float32(std)).transpose(0, 3, 1, 2)
+        got = to_tensor(imgs, mean, std, scale=scale, device="cpu")
+        assert got.dtype == torch.float32 and got.is_contiguous()
+        np.testing.assert_array_equal(got.numpy(), want)

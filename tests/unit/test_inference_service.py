@@ -3,6 +3,7 @@ spawned process, served to clients, batched across concurrent callers."""
 
 from __future__ import annotations
 
+import os
 import pickle
 import threading
 from pathlib import Path
@@ -160,9 +161,25 @@ def test_a_bad_serve_value_names_its_key(key: str, value: object, expected: str)
 
 def _pid_parts() -> dict:
     """A part answering with its service process's id (module level: pickled to the service)."""
-    import os
-
     return {"pid": lambda items: [os.getpid() for _ in items]}
+
+
+def _blas_parts() -> dict:
+    from threadpoolctl import threadpool_info
+
+    def pools(items: list) -> list:
+        return [[p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+                for _ in items]
+
+    return {"blas": pools}
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: every pool has one thread")
+def test_the_service_caps_its_loaded_blas_pool_to_its_torch_threads() -> None:
+    # numpy (and its BLAS pool, one thread per core) is loaded before the service sets threads
+    with InferenceService(_blas_parts, torch_threads=1) as svc:
+        (pools,) = svc.client().call("blas", [0])
+    assert pools and set(pools) == {1}
 
 
 def _wait_for(cond, timeout: float = 60.0) -> None:

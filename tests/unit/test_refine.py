@@ -280,6 +280,51 @@ def test_refine_reference_picks_the_target_view(scene: dict) -> None:
     assert res0.chosen == -1 and res0.image is view.rgb
 
 
+def test_batched_scoring_scores_the_same_candidates_in_one_call(scene: dict) -> None:
+    view, K, w = scene["view"], scene["K"], scene["w"]
+    contact = tuple(_red_centroid(view.rgb))
+    target = raycast(
+        scene["boxes"], K, sphere_camera(THETA + 0.3, PHI, DIST), w, w, scene["markers"]
+    ).rgb
+    offsets = [(-0.3, 0.0), (0.3, 0.0), (0.0, 0.3), (3.1, 0.0)]  # the last hides the contact
+
+    def imd(img: np.ndarray, tgt: np.ndarray) -> float:
+        return float(np.abs(img.astype(np.float64) - tgt).mean())
+
+    batches: list[int] = []
+
+    def imd_many(imgs: list[np.ndarray], tgt: np.ndarray) -> list[float]:
+        batches.append(len(imgs))
+        return [imd(img, tgt) for img in imgs]
+
+    kw = dict(centre=np.zeros(3), backend="cpu")
+    one = refine_reference(view, contact, (1, 0, 0), (0, 1, 0), target, imd, offsets, **kw)
+    many = refine_reference(view, contact, (1, 0, 0), (0, 1, 0), target, imd, offsets,
+                            imd_many=imd_many, **kw)
+    assert batches == [1 + sum(one.visible)] and not all(one.visible)
+    assert many.imds == one.imds and many.imd_original == one.imd_original
+    assert many.chosen == one.chosen == 1 and many.contact_px == one.contact_px
+    assert [np.isinf(d) for d in many.imds] == [not v for v in many.visible]
+
+
+def test_candidates_are_batched_on_a_gpu_only() -> None:
+    from robmrag.evaluate.method import IMDScorer, batches_candidates
+
+    class Dense:
+        def __init__(self, device: str) -> None:
+            self.device, self.calls = device, []
+
+        def features(self, imgs: list[np.ndarray]) -> np.ndarray:
+            self.calls.append(len(imgs))
+            return np.stack([np.full((2, 3, 3), img.mean(), np.float32) for img in imgs])
+
+    assert batches_candidates(Dense("cuda:0")) and not batches_candidates(Dense("cpu"))
+    dense = Dense("cpu")
+    scorer = IMDScorer(dense, 24, np.ones((4, 2), np.float32) / np.sqrt(2))
+    imgs = [np.full((24, 24, 3), v, np.uint8) for v in (10, 200)]
+    assert scorer.many(imgs) == [scorer(img) for img in imgs] and dense.calls == [2, 1, 1]
+
+
 def test_draw_pose(scene: dict) -> None:
     view, K = scene["view"], scene["K"]
     before = view.rgb.copy()
