@@ -17,6 +17,7 @@
 #      evaluation with the embedded MLLM through the service; then (LORA=0: not) LoRA at
 #      Qwen2-VL's 2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
 #      `robmrag bench scaling` on 1..16 workers
+#   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000; on an H100 its 16,178 trials took about 750 s and its
 # features 134 s, which with the zero-shot evaluation fills most of a 30-minute device budget,
@@ -35,7 +36,7 @@
 # calls 2 and 3 take them from there unless they set them themselves: a later call that forgot
 # KB_PER_CATEGORY once resumed the KB towards the default 300 instead of call 1's 100.
 set -u
-call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3}
+call=${1:?usage: bash scripts/gpu_slice.sh 1|2|3|ab}
 SLICE_SETTINGS=(KB_PER_CATEGORY TESTSET_PER_CATEGORY SERVE_MODE SERVE_REPLICAS)
 mkdir -p .slice
 if [ "$call" = 1 ]; then
@@ -93,6 +94,20 @@ case $call in
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
       --n "$SCALING_N" --workers-list 1 2 4 8 16 --figure "$OUT/sim_scaling_gpu.png" \
       --metrics "$OUT/bench_scaling_gpu.json" 2>&1 | tee "$OUT/bench_scaling.log"
+    ;;
+  ab)
+    # AB_OLD=DIR (carry it): the zero-shot evaluation again with another commit's robmrag and
+    # scripts, unpacked in DIR (`git archive COMMIT robmrag scripts | tar x -C DIR`), on the same
+    # KB, test set and settings, from a cold data folder of its own (.slice_ab: no reference
+    # cache, as the first evaluation had none), for a before / after pair on one warm machine
+    mkdir -p .slice_ab && ln -sfn "$PWD/.slice/assets" .slice_ab/assets
+    old=$(realpath "${AB_OLD:?AB_OLD=DIR}")
+    PYTHONPATH="$old:$PYTHONPATH" python3 -c "import robmrag; print('ab: robmrag from', \
+      robmrag.__file__)" 2>&1 | tee -a "$OUT/slice_callab.log"
+    PYTHONPATH="$old:$PYTHONPATH" timeout "${EVAL_SECONDS:-520}" python3 \
+      "$old/scripts/paper_slice.py" .slice/callab.json evaluate "${OVR[@]}" \
+      base.data_dir=.slice_ab base.reports_dir=.slice_ab/reports kb.dir=.slice/kb \
+      testset.dir=.slice/testset 2>&1 | tee -a "$OUT/slice_callab.log"
     ;;
 esac
 cp .slice/call*.json "$OUT/" 2>/dev/null
