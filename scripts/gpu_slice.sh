@@ -13,8 +13,10 @@
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
 #      come); with LORA=1 (carry .devwheels/p too) then call 3's LoRA run
 #   3: carry .devwheels/p: the evaluation resumes whatever call 2 left; with ALL=1 a short
-#      pretraining and fine-tuning of one seed (ALL_STEPS steps each) and the All setting's
-#      evaluation with the embedded MLLM through the service; then (LORA=0: not) LoRA at
+#      pretraining and fine-tuning of one seed (ALL_STEPS steps each; the no-reference adapter,
+#      3,000 steps in the profile, only with ALL_NOREF_STEPS > 0) and the All setting's
+#      evaluation with the embedded MLLM through the service (on an H100 2.74 episodes/s: about
+#      13 min for 2,100, more than one call; rows resume); then (LORA=0: not) LoRA at
 #      Qwen2-VL's 2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
 #      `robmrag bench scaling` on 1..16 workers
 #   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
@@ -88,7 +90,8 @@ case $call in
     # pretraining and fine-tuning of one seed (ALL_STEPS each: a throughput run, not the
     # profile's training); every row is in .slice/evaluate/all as it comes
     [ "${ALL:-0}" = 1 ] && slice "${ALL_SECONDS:-400}" pretrain,finetune,evaluate_all \
-      "base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}" "finetune.steps=${ALL_STEPS:-300}"
+      "base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}" "finetune.steps=${ALL_STEPS:-300}" \
+      "finetune.no_reference_steps=${ALL_NOREF_STEPS:-0}"
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
     [ "${LORA:-1}" = 1 ] && lora 300
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
