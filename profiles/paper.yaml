@@ -176,7 +176,9 @@ generator:
   checkpoint: null  # or a local models/Qwen2-VL-7B-Instruct (not available offline)
   adapter: null
   max_new_tokens: 128
-  batch_size: 1
+  # a served batch of answers (serve.max_batch) in one left-padded generation: with 1 the
+  # service answered its 16 workers one by one (4.7 s per episode on an H100)
+  batch_size: 16
   device: auto
   dtype: auto
   image_side: null

@@ -5,6 +5,7 @@ Everything runs on tiny random models (xs size, 56 x 56 images) on one CPU threa
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -226,6 +227,23 @@ def test_generator_on_stock_layout_checkpoint(tmp_path: Path, corpus: list[str])
     for r in res:
         assert isinstance(r.text, str) and r.parse.ok in (True, False)
         assert 1 <= r.n_new_tokens <= 8 and r.head_action is None
+
+
+def test_a_left_padded_batch_answers_as_each_input_alone(base_dir: Path) -> None:
+    # what a served batch of answers relies on (generator.batch_size > 1): prompts of different
+    # lengths share one left-padded generation, and each row keeps its own answer and pose head
+    inputs = _inputs(3)
+    inputs[1] = dataclasses.replace(inputs[1], instruction=inputs[1].instruction
+                                    + " slowly and all the way, holding the handle firmly")
+    alone = MLLMGenerator(_cpu_cfg(base_dir, max_new_tokens=12))
+    together = MLLMGenerator(_cpu_cfg(base_dir, max_new_tokens=12, batch_size=3),
+                             bundle=alone.bundle)
+    one = [alone.generate(inp) for inp in inputs]
+    batch = together.generate_batch(inputs)
+    assert [r.text for r in batch] == [r.text for r in one]
+    for a, b in zip(one, batch, strict=True):
+        assert a.head_action is not None and b.head_action is not None
+        np.testing.assert_allclose(b.head_action.contact_px, a.head_action.contact_px, atol=1e-3)
 
 
 def test_embedded_checkpoint_loads_like_a_real_one(base_dir: Path) -> None:

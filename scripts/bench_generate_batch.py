@@ -1,0 +1,89 @@
+"""Answers per second of an MLLM generator at each ``generator.batch_size``, and whether the
+left-padded batches answer as each input alone.
+
+The inference service hands its ``generate`` part a batch of the workers' requests (up to
+``serve.max_batch``); :meth:`robmrag.generate.mllm.MLLMGenerator.generate_batch` then runs them
+``generator.batch_size`` at a time. This times ``--n`` synthetic inputs (a scene, a reference
+with its dot and a completion frame, from :func:`robmrag.generate.train.synthetic_pose_examples`)
+through one checkpoint at each batch size, in one process, and counts the answers equal to the
+batch-size-1 answers::
+
+    python scripts/bench_generate_batch.py OUT.json --checkpoint data/pretrain/seed0/model \\
+        --adapter data/finetune/seed0/adapter --batches 1 4 8 16 --n 16
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+
+def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repeats: int,
+          device: str, threads: int, params: Path) -> dict[str, Any]:
+    """The rows of the benchmark (module docstring)."""
+    import torch
+
+    from robmrag.config import load_params
+    from robmrag.generate.mllm import MLLMGenerator, load_mllm
+    from robmrag.generate.train import synthetic_pose_examples
+
+    torch.set_num_threads(threads)
+    _, P = load_params(params)
+    cfg = dataclasses.replace(P.generator, checkpoint=checkpoint, adapter=adapter, device=device)
+    bundle = load_mllm(checkpoint, adapter=adapter, device=device)
+    side = int(getattr(bundle, "image_side", None) or 112)
+    inputs = [ex.input for ex in synthetic_pose_examples(n, side, seed=0, with_completion=True)]
+    rows, first = [], None
+    for b in batches:
+        gen = MLLMGenerator(dataclasses.replace(cfg, batch_size=b), bundle=bundle)
+        gen.generate_batch(inputs[:b])  # warm-up: kernels, allocator, the constraint's masks
+        times, texts = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            texts = [r.text for r in gen.generate_batch(inputs)]
+            times.append(time.perf_counter() - t0)
+        first = texts if first is None else first
+        best = min(times)
+        rows.append({"batch_size": b, "seconds": round(best, 4),
+                     "answers_per_s": round(n / best, 2),
+                     "same_answers_as_first": sum(a == c for a, c in zip(texts, first, strict=True))})
+    return {"rows": rows, "device": str(gen.device), "torch_threads": threads}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--adapter", default=None)
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 4, 8, 16])
+    ap.add_argument("--n", type=int, default=16, help="inputs answered at each batch size")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per batch size (best kept)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = ap.parse_args(argv)
+    import torch
+
+    result = bench(args.checkpoint, args.adapter, args.batches, args.n, args.repeats,
+                   args.device, args.threads, args.params)
+    out = {"what": f"{args.n} answers through MLLMGenerator.generate_batch at each batch size "
+                   "(best of the repeats); same_answers_as_first counts the answers equal to the "
+                   "first batch size's",
+           "checkpoint": args.checkpoint, "adapter": args.adapter, "n": args.n,
+           "repeats": args.repeats, "machine": platform.machine(), "torch": torch.__version__,
+           "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+           **result}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    for r in result["rows"]:
+        print(f"batch {r['batch_size']}: {r['answers_per_s']} answers/s, "
+              f"{r['same_answers_as_first']}/{args.n} answers as the first")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,27 @@
+"""scripts/bench_generate_batch.py: a row per batch size, with the answers compared."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from tests.scripts import ROOT, load_script
+
+bench = load_script("bench_generate_batch")
+
+
+def test_writes_a_row_per_batch_size_and_compares_the_answers(tmp_path: Path,
+                                                               corpus: list[str]) -> None:
+    from robmrag.generate.embedded import build_embedded
+
+    ckpt = tmp_path / "m"
+    build_embedded(ckpt, size="xs", image_side=56, corpus_texts=corpus, seed=0,
+                   pose_head_hidden=16)
+    out = tmp_path / "b.json"
+    bench.main([str(out), "--checkpoint", str(ckpt), "--batches", "1", "3", "--n", "3",
+                "--repeats", "1", "--params", str(ROOT / "profiles" / "tiny.yaml")])
+    got = json.loads(out.read_text())
+    assert [r["batch_size"] for r in got["rows"]] == [1, 3] and got["device"] == "cpu"
+    assert all(r["answers_per_s"] > 0 for r in got["rows"])
+    # the first batch size compares with itself; a left-padded batch answers as each alone
+    assert [r["same_answers_as_first"] for r in got["rows"]] == [3, 3]
