@@ -7,7 +7,9 @@ in one process on the encoder's device:
 
 - ``call_ms``: the batch method on raw ``--side`` px pictures, what a service call does;
 - ``preprocess_ms``: the same resizing (``robmrag.encoders.preprocess.resize_image``, where the
-  encoder resizes) and ``to_tensor`` normalization alone, on the CPU;
+  encoder resizes) and ``to_tensor`` normalization alone, on the CPU. Since 9eae061 an encoder on
+  a GPU normalizes there (``to_tensor(device=)``), so on a GPU this is the CPU path that the
+  committed ``bench_encoder_parts_gpu_h100.json`` (taken before) measured, not today's call;
 - ``rest_ms``: the difference, the model, the copy to the device and back.
 
     python scripts/bench_encoder_parts.py OUT.json --params profiles/paper.yaml --batches 1 7 16

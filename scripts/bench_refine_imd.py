@@ -15,9 +15,10 @@ are two views of the synthetic cabinet (:mod:`robmrag.refine.synthetic`) at the 
 
 ``--threads``: torch threads, each in its own measurement (1 is an evaluation worker's or a
 service replica's share of the cores when there are as many workers as cores). The scorer is
-timed twice: as the library runs it (numpy's BLAS with the pool it sized at import, one thread
-per core, ``blas_threads``, beside torch's own pool) and with that pool capped to one thread
-(``scorer_blas1_ms``, through threadpoolctl).
+timed twice: with numpy's BLAS pool as numpy sized it at import, one thread per core
+(``blas_threads``, beside torch's own pool; what every worker and replica had before
+``robmrag.parallel.cap_threads`` reached loaded pools), and with that pool capped to one thread
+(``scorer_blas1_ms``, through threadpoolctl, as a worker now has it when it has one core).
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ def _square_plus_seed(x: int) -> int:
 def _blas_threads(_: int) -> list[int]:
     from threadpoolctl import threadpool_info
 
-    assert np.ones(1).sum() == 1  # numpy's BLAS is loaded
+    assert np.ones(1).sum() == 1  # numpy, and with it its BLAS, was loaded before the cap
     return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
 
 
