@@ -11,12 +11,16 @@
 #      trial is in its log)
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
-#      come); with LORA=1 (carry .devwheels/p too) then call 3's LoRA run
+#      come); with PRETRAIN=1 then call 3's pretraining (ALL_STEPS steps, one seed), so that call
+#      3 runs ALL_STAGES=finetune,evaluate_all; with LORA=1 (carry .devwheels/p too) then call
+#      3's LoRA run
 #   3: carry .devwheels/p: the evaluation resumes whatever call 2 left; with ALL=1 a short
 #      pretraining and fine-tuning of one seed (ALL_STEPS steps each; the no-reference adapter,
 #      3,000 steps in the profile, only with ALL_NOREF_STEPS > 0) and the All setting's
-#      evaluation with the embedded MLLM through the service (on an H100 2.74 episodes/s: about
-#      13 min for 2,100, more than one call; rows resume); then (LORA=0: not) LoRA at
+#      evaluation with the embedded MLLM through the service (on an H100 2.74 episodes/s with
+#      generator.batch_size 1: about 13 min for 2,100, more than one call; rows resume, so a
+#      later call 3 with ALL_STAGES=evaluate_all goes on with the same adapter, where
+#      pretrain / finetune would train afresh); then (LORA=0: not) LoRA at
 #      Qwen2-VL's 2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
 #      `robmrag bench scaling` on 1..16 workers
 #   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
@@ -61,6 +65,10 @@ OVR=(base.data_dir=.slice base.reports_dir=.slice/reports "kb.sim_records_per_ca
      "serve.replicas=${SERVE_REPLICAS:-4}")
 slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$2" "${OVR[@]}" \
   "${@:3}" 2>&1 | tee -a "$OUT/slice_call$call.log"; }
+# the All setting's short training of one seed (a throughput run, not the profile's training),
+# the same overrides wherever its stages run (calls 2 and 3)
+TRAIN_OVR=("base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}"
+           "finetune.steps=${ALL_STEPS:-300}" "finetune.no_reference_steps=${ALL_NOREF_STEPS:-0}")
 lora() { timeout "$1" python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b \
   --steps 10 --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"; }
 case $call in
@@ -82,16 +90,17 @@ case $call in
       > "$OUT/gsplat_compile.log" 2>&1 &)
     slice "${EVAL_SECONDS:-520}" kb,evaluate
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
+    [ "${PRETRAIN:-0}" = 1 ] && slice "${PRETRAIN_SECONDS:-150}" pretrain "${TRAIN_OVR[@]}"
     [ "${LORA:-0}" = 1 ] && lora "${LORA_SECONDS:-240}"
     ;;
   3)
-    slice "${RESUME_SECONDS:-200}" evaluate
+    # RESUME_SECONDS=0: not (call 2's evaluation finished)
+    [ "${RESUME_SECONDS:-200}" -gt 0 ] && slice "${RESUME_SECONDS:-200}" evaluate
     # ALL=1: the All setting with the embedded MLLM through the service, after a short
     # pretraining and fine-tuning of one seed (ALL_STEPS each: a throughput run, not the
     # profile's training); every row is in .slice/evaluate/all as it comes
-    [ "${ALL:-0}" = 1 ] && slice "${ALL_SECONDS:-400}" pretrain,finetune,evaluate_all \
-      "base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}" "finetune.steps=${ALL_STEPS:-300}" \
-      "finetune.no_reference_steps=${ALL_NOREF_STEPS:-0}"
+    [ "${ALL:-0}" = 1 ] && slice "${ALL_SECONDS:-400}" \
+      "${ALL_STAGES:-pretrain,finetune,evaluate_all}" "${TRAIN_OVR[@]}"
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
     [ "${LORA:-1}" = 1 ] && lora 300
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
