@@ -11,7 +11,7 @@
 #      trial is in its log)
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
-#      come); with PRETRAIN=1 then call 3's pretraining (ALL_STEPS steps, one seed), so that call
+#      come; CALL2_STAGES=kb: not); with PRETRAIN=1 then call 3's pretraining (ALL_STEPS steps, one seed), so that call
 #      3 runs ALL_STAGES=finetune,evaluate_all; with LORA=1 (carry .devwheels/p too) then call
 #      3's LoRA run
 #   3: carry .devwheels/p: the evaluation resumes whatever call 2 left; with ALL=1 a short
@@ -88,7 +88,8 @@ case $call in
     # workers wait for it
     (python3 -c "from robmrag.refine.render import compare_backends as c; print(c(2000, 64, 64))" \
       > "$OUT/gsplat_compile.log" 2>&1 &)
-    slice "${EVAL_SECONDS:-520}" kb,evaluate
+    # CALL2_STAGES=kb: the KB alone (the zero-shot evaluation left for a later call 3)
+    slice "${EVAL_SECONDS:-520}" "${CALL2_STAGES:-kb,evaluate}"
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
     [ "${PRETRAIN:-0}" = 1 ] && slice "${PRETRAIN_SECONDS:-150}" pretrain "${TRAIN_OVR[@]}"
     [ "${LORA:-0}" = 1 ] && lora "${LORA_SECONDS:-240}"
