@@ -14,7 +14,10 @@
 #      come; CALL2_STAGES=kb: not); with PRETRAIN=1 then call 3's pretraining (ALL_STEPS steps, one seed), so that call
 #      3 runs ALL_STAGES=finetune,evaluate_all; with LORA=1 (carry .devwheels/p too) then call
 #      3's LoRA run
-#   3: carry .devwheels/p: the evaluation resumes whatever call 2 left; with ALL=1 a short
+#   3: carry .devwheels/p: the evaluation resumes whatever call 2 left (RESUME_SECONDS=0: not);
+#      with ALL=1 (where call 2 has not run: ALL_STAGES=kb,pretrain,finetune,evaluate_all, and
+#      carry .devwheels/b .devwheels/e too, after a call 1 whose KB_SECONDS let every trial
+#      finish) a short
 #      pretraining and fine-tuning of one seed (ALL_STEPS steps each; the no-reference adapter,
 #      3,000 steps in the profile, only with ALL_NOREF_STEPS > 0) and the All setting's
 #      evaluation with the embedded MLLM through the service (on an H100 2.74 episodes/s with
@@ -69,6 +72,10 @@ slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$
 # the same overrides wherever its stages run (calls 2 and 3)
 TRAIN_OVR=("base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}"
            "finetune.steps=${ALL_STEPS:-300}" "finetune.no_reference_steps=${ALL_NOREF_STEPS:-0}")
+# gsplat's CUDA extension compiles (about 90 s; once per machine) beside what a call runs first;
+# the evaluation's workers wait for it
+gsplat_compile() { (python3 -c "from robmrag.refine.render import compare_backends as c; \
+  print(c(2000, 64, 64))" > "$OUT/gsplat_compile.log" 2>&1 &); }
 lora() { timeout "$1" python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b \
   --steps 10 --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"; }
 case $call in
@@ -84,10 +91,7 @@ case $call in
     slice "${KB_SECONDS:-270}" kb
     ;;
   2)
-    # gsplat's CUDA extension compiles (about 90 s) beside the KB features; the evaluation's
-    # workers wait for it
-    (python3 -c "from robmrag.refine.render import compare_backends as c; print(c(2000, 64, 64))" \
-      > "$OUT/gsplat_compile.log" 2>&1 &)
+    gsplat_compile
     # CALL2_STAGES=kb: the KB alone (the zero-shot evaluation left for a later call 3)
     slice "${EVAL_SECONDS:-520}" "${CALL2_STAGES:-kb,evaluate}"
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
@@ -100,6 +104,7 @@ case $call in
     # ALL=1: the All setting with the embedded MLLM through the service, after a short
     # pretraining and fine-tuning of one seed (ALL_STEPS each: a throughput run, not the
     # profile's training); every row is in .slice/evaluate/all as it comes
+    [ "${ALL:-0}" = 1 ] && gsplat_compile
     [ "${ALL:-0}" = 1 ] && slice "${ALL_SECONDS:-400}" \
       "${ALL_STAGES:-pretrain,finetune,evaluate_all}" "${TRAIN_OVR[@]}"
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
