@@ -11,15 +11,15 @@
 #      trial is in its log)
 #   2: carry .devwheels/b .devwheels/e: the kb stage resumes its trial log and computes the
 #      features, then the zero-shot evaluation of the paper-scale test set (rows written as they
-#      come; CALL2_STAGES=kb: not); with PRETRAIN=1 then call 3's pretraining (ALL_STEPS steps, one seed), so that call
-#      3 runs ALL_STAGES=finetune,evaluate_all; with LORA=1 (carry .devwheels/p too) then call
-#      3's LoRA run
+#      come; CALL2_STAGES=kb: not); with PRETRAIN=1 then call 3's pretraining (ALL_STEPS
+#      steps, one seed), so that call 3 runs ALL_STAGES=finetune,evaluate_all; with LORA=1
+#      (carry .devwheels/p too) then call 3's LoRA run
 #   3: carry .devwheels/p: the evaluation resumes whatever call 2 left (RESUME_SECONDS=0: not);
 #      with ALL=1 (where call 2 has not run: ALL_STAGES=kb,pretrain,finetune,evaluate_all, and
 #      carry .devwheels/b .devwheels/e too, after a call 1 whose KB_SECONDS let every trial
-#      finish) a short
-#      pretraining and fine-tuning of one seed (ALL_STEPS steps each; the no-reference adapter,
-#      3,000 steps in the profile, only with ALL_NOREF_STEPS > 0) and the All setting's
+#      finish) a short pretraining and fine-tuning of one seed (ALL_STEPS steps each; the
+#      no-reference adapter, 3,000 steps in the profile, only with ALL_NOREF_STEPS > 0) and the
+#      All setting's
 #      evaluation with the embedded MLLM through the service (on an H100 2.74 episodes/s with
 #      generator.batch_size 1: about 13 min for 2,100, more than one call; rows resume, so a
 #      later call 3 with ALL_STAGES=evaluate_all goes on with the same adapter, where
