@@ -10,6 +10,12 @@ batch-size-1 answers::
 
     python scripts/bench_generate_batch.py OUT.json --checkpoint data/pretrain/seed0/model \\
         --adapter data/finetune/seed0/adapter --batches 1 4 8 16 --n 16
+
+``--untrained-size SIZE`` (instead of ``--checkpoint``) builds an UNTRAINED embedded model of that
+size (random weights; the vision tower, image side and vocabulary of ``--params``'s pretrain
+section) into a temporary folder and times it: a throughput stand-in for a trained checkpoint of
+that size where none can travel (the paper profile's ``m`` model is about 150 MB), never a
+measure of its answers.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import argparse
 import dataclasses
 import json
 import platform
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -52,13 +59,33 @@ def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repe
         rows.append({"batch_size": b, "seconds": round(best, 4),
                      "answers_per_s": round(n / best, 2),
                      "same_answers_as_first": sum(a == c for a, c in zip(texts, first, strict=True))})
-    return {"rows": rows, "device": str(gen.device), "torch_threads": threads}
+    return {"rows": rows, "device": str(gen.device), "torch_threads": threads,
+            "dtype": str(next(bundle.model.parameters()).dtype).removeprefix("torch.")}
+
+
+def untrained_checkpoint(size: str, params: Path, out_dir: Path) -> str:
+    """Build an untrained embedded model of ``size`` with ``params``'s pretrain settings (vision
+    tower, image side, vocabulary, pose head width) into ``out_dir``; returns its path."""
+    from robmrag.config import load_params
+    from robmrag.generate.embedded import SIZES, build_embedded
+
+    if size not in SIZES:
+        raise SystemExit(f"bench_generate_batch: --untrained-size {size!r}: expected one of "
+                         f"{sorted(SIZES)}")
+    _, P = load_params(params)
+    build_embedded(out_dir, size=size, image_side=P.pretrain.image_side,
+                   vocab_size=P.pretrain.vocab_size, pose_head_hidden=P.finetune.pose_head_hidden,
+                   seed=0, vision=P.pretrain.vision)
+    return str(out_dir)
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("out", type=Path)
-    ap.add_argument("--checkpoint", required=True)
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint")
+    src.add_argument("--untrained-size", help="a key of robmrag.generate.embedded.SIZES "
+                     "(module docstring)")
     ap.add_argument("--adapter", default=None)
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 4, 8, 16])
@@ -69,12 +96,18 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     import torch
 
-    result = bench(args.checkpoint, args.adapter, args.batches, args.n, args.repeats,
-                   args.device, args.threads, args.params)
+    with tempfile.TemporaryDirectory() as tmp:
+        checkpoint = args.checkpoint or untrained_checkpoint(args.untrained_size, args.params,
+                                                             Path(tmp) / "untrained")
+        result = bench(checkpoint, args.adapter, args.batches, args.n, args.repeats,
+                       args.device, args.threads, args.params)
     out = {"what": f"{args.n} answers through MLLMGenerator.generate_batch at each batch size "
                    "(best of the repeats); same_answers_as_first counts the answers equal to the "
                    "first batch size's",
-           "checkpoint": args.checkpoint, "adapter": args.adapter, "n": args.n,
+           "checkpoint": args.checkpoint or (
+               f"UNTRAINED embedded {args.untrained_size} (random weights, built by the script: "
+               "a throughput stand-in for a trained checkpoint of that size)"),
+           "adapter": args.adapter, "n": args.n,
            "repeats": args.repeats, "machine": platform.machine(), "torch": torch.__version__,
            "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
            **result}

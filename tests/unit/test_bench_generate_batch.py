@@ -25,3 +25,20 @@ def test_writes_a_row_per_batch_size_and_compares_the_answers(tmp_path: Path,
     assert all(r["answers_per_s"] > 0 for r in got["rows"])
     # the first batch size compares with itself; a left-padded batch answers as each alone
     assert [r["same_answers_as_first"] for r in got["rows"]] == [3, 3]
+
+
+def test_times_an_untrained_model_of_a_named_size(tmp_path: Path) -> None:
+    out = tmp_path / "u.json"
+    bench.main([str(out), "--untrained-size", "xs", "--batches", "2", "--n", "2",
+                "--repeats", "1", "--params", str(ROOT / "profiles" / "tiny.yaml")])
+    got = json.loads(out.read_text())
+    assert got["checkpoint"].startswith("UNTRAINED embedded xs")
+    assert got["rows"][0]["same_answers_as_first"] == 2 and got["rows"][0]["answers_per_s"] > 0
+
+
+def test_an_unknown_untrained_size_is_refused_by_name(tmp_path: Path) -> None:
+    import pytest
+
+    with pytest.raises(SystemExit, match="--untrained-size 'xxl'"):
+        bench.main([str(tmp_path / "u.json"), "--untrained-size", "xxl", "--params",
+                    str(ROOT / "profiles" / "tiny.yaml")])
