@@ -46,6 +46,11 @@ def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repe
     side = int(getattr(bundle, "image_side", None) or 112)
     inputs = [ex.input for ex in synthetic_pose_examples(n, side, seed=0, with_completion=True)]
     rows, first = [], None
+    tokenizer = bundle.processor.tokenizer
+
+    def tok(text: str) -> list[int]:
+        return tokenizer(text, add_special_tokens=False)["input_ids"]
+
     for b in batches:
         gen = MLLMGenerator(dataclasses.replace(cfg, batch_size=b), bundle=bundle)
         gen.generate_batch(inputs[:b])  # warm-up: kernels, allocator, the constraint's masks
@@ -58,8 +63,11 @@ def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repe
         best = min(times)
         rows.append({"batch_size": b, "seconds": round(best, 4),
                      "answers_per_s": round(n / best, 2),
-                     "same_answers_as_first": sum(a == c for a, c in zip(texts, first, strict=True))})
+                     "same_answers_as_first": sum(a == c for a, c in zip(texts, first, strict=True)),
+                     # tokens of each answer text (re-tokenized): the time per answer follows them
+                     "answer_tokens_mean": round(sum(len(tok(t)) for t in texts) / len(texts), 1)})
     return {"rows": rows, "device": str(gen.device), "torch_threads": threads,
+            "sample_answer": first[0] if first else None,
             "dtype": str(next(bundle.model.parameters()).dtype).removeprefix("torch.")}
 
 
@@ -94,6 +102,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     args = ap.parse_args(argv)
+    if args.untrained_size and args.adapter:
+        raise SystemExit("bench_generate_batch: --adapter goes with --checkpoint, not with "
+                         "--untrained-size (an adapter was trained on another model's weights)")
     import torch
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -19,12 +19,11 @@
 #      carry .devwheels/b .devwheels/e too, after a call 1 whose KB_SECONDS let every trial
 #      finish) a short pretraining and fine-tuning of one seed (ALL_STEPS steps each; the
 #      no-reference adapter, 3,000 steps in the profile, only with ALL_NOREF_STEPS > 0) and the
-#      All setting's
-#      evaluation with the embedded MLLM through the service (on an H100 2.74 episodes/s with
-#      generator.batch_size 1: about 13 min for 2,100, more than one call; rows resume, so a
-#      later call 3 with ALL_STAGES=evaluate_all goes on with the same adapter, where
-#      pretrain / finetune would train afresh); then (LORA=0: not) LoRA at
-#      Qwen2-VL's 2B and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
+#      All setting's evaluation with the embedded MLLM through the service (on an H100 2.74
+#      episodes/s with generator.batch_size 1: about 13 min for 2,100, more than one call; rows
+#      resume, so a later call 3 with ALL_STAGES=evaluate_all goes on with the same adapter,
+#      where pretrain / finetune would train afresh); then (LORA=0: not) LoRA at Qwen2-VL's 2B
+#      and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
 #      `robmrag bench scaling` on 1..16 workers
 #   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,

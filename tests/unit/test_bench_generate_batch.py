@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from tests.scripts import ROOT, load_script
 
 bench = load_script("bench_generate_batch")
@@ -22,7 +24,8 @@ def test_writes_a_row_per_batch_size_and_compares_the_answers(tmp_path: Path,
                 "--repeats", "1", "--params", str(ROOT / "profiles" / "tiny.yaml")])
     got = json.loads(out.read_text())
     assert [r["batch_size"] for r in got["rows"]] == [1, 3] and got["device"] == "cpu"
-    assert all(r["answers_per_s"] > 0 for r in got["rows"])
+    assert all(r["answers_per_s"] > 0 and r["answer_tokens_mean"] > 0 for r in got["rows"])
+    assert isinstance(got["sample_answer"], str)
     # the first batch size compares with itself; a left-padded batch answers as each alone
     assert [r["same_answers_as_first"] for r in got["rows"]] == [3, 3]
 
@@ -37,8 +40,12 @@ def test_times_an_untrained_model_of_a_named_size(tmp_path: Path) -> None:
 
 
 def test_an_unknown_untrained_size_is_refused_by_name(tmp_path: Path) -> None:
-    import pytest
-
     with pytest.raises(SystemExit, match="--untrained-size 'xxl'"):
         bench.main([str(tmp_path / "u.json"), "--untrained-size", "xxl", "--params",
                     str(ROOT / "profiles" / "tiny.yaml")])
+
+
+def test_an_adapter_is_refused_on_an_untrained_model(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match="--adapter goes with --checkpoint"):
+        bench.main([str(tmp_path / "u.json"), "--untrained-size", "xs", "--adapter",
+                    str(tmp_path), "--params", str(ROOT / "profiles" / "tiny.yaml")])
