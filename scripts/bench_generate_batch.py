@@ -46,26 +46,22 @@ def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repe
     side = int(getattr(bundle, "image_side", None) or 112)
     inputs = [ex.input for ex in synthetic_pose_examples(n, side, seed=0, with_completion=True)]
     rows, first = [], None
-    tokenizer = bundle.processor.tokenizer
-
-    def tok(text: str) -> list[int]:
-        return tokenizer(text, add_special_tokens=False)["input_ids"]
-
     for b in batches:
         gen = MLLMGenerator(dataclasses.replace(cfg, batch_size=b), bundle=bundle)
         gen.generate_batch(inputs[:b])  # warm-up: kernels, allocator, the constraint's masks
-        times, texts = [], []
+        times, texts, n_tokens = [], [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            texts = [r.text for r in gen.generate_batch(inputs)]
+            answers = gen.generate_batch(inputs)
             times.append(time.perf_counter() - t0)
+            texts, n_tokens = [r.text for r in answers], [r.n_new_tokens for r in answers]
         first = texts if first is None else first
         best = min(times)
         rows.append({"batch_size": b, "seconds": round(best, 4),
                      "answers_per_s": round(n / best, 2),
                      "same_answers_as_first": sum(a == c for a, c in zip(texts, first, strict=True)),
-                     # tokens of each answer text (re-tokenized): the time per answer follows them
-                     "answer_tokens_mean": round(sum(len(tok(t)) for t in texts) / len(texts), 1)})
+                     # the tokens generated per answer: the time per answer follows them
+                     "answer_tokens_mean": round(sum(n_tokens) / len(n_tokens), 1)})
     return {"rows": rows, "device": str(gen.device), "torch_threads": threads,
             "sample_answer": first[0] if first else None,
             "dtype": str(next(bundle.model.parameters()).dtype).removeprefix("torch.")}

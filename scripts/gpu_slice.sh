@@ -103,9 +103,10 @@ case $call in
     # ALL=1: the All setting with the embedded MLLM through the service, after a short
     # pretraining and fine-tuning of one seed (ALL_STEPS each: a throughput run, not the
     # profile's training); every row is in .slice/evaluate/all as it comes
-    [ "${ALL:-0}" = 1 ] && gsplat_compile
-    [ "${ALL:-0}" = 1 ] && slice "${ALL_SECONDS:-400}" \
-      "${ALL_STAGES:-pretrain,finetune,evaluate_all}" "${TRAIN_OVR[@]}"
+    if [ "${ALL:-0}" = 1 ]; then
+      gsplat_compile
+      slice "${ALL_SECONDS:-400}" "${ALL_STAGES:-pretrain,finetune,evaluate_all}" "${TRAIN_OVR[@]}"
+    fi
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
     [ "${LORA:-1}" = 1 ] && lora 300
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
