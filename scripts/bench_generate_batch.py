@@ -84,7 +84,7 @@ def untrained_checkpoint(size: str, params: Path, out_dir: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("out", type=Path)
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint")
