@@ -6,7 +6,11 @@ The inference service hands its ``generate`` part a batch of the workers' reques
 ``generator.batch_size`` at a time. This times ``--n`` synthetic inputs (a scene, a reference
 with its dot and a completion frame, from :func:`robmrag.generate.train.synthetic_pose_examples`)
 through one checkpoint at each batch size, in one process, and counts the answers equal to the
-batch-size-1 answers::
+batch-size-1 answers. Under ``generator.decoding: answer_format`` a clock around the answer-format
+logits processor (called once per decoding step, after the step's forward pass) splits each
+generation into its first step (the prompts' encoding, the images and the prefill:
+``first_step_s``), the later steps (``step_ms``: forward pass and sampling) and the constraint's
+own share of a step (``constraint_ms``)::
 
     python scripts/bench_generate_batch.py OUT.json --checkpoint data/pretrain/seed0/model \\
         --adapter data/finetune/seed0/adapter --batches 1 4 8 16 --n 16
@@ -26,8 +30,58 @@ import json
 import platform
 import tempfile
 import time
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
+
+
+class StepClock:
+    """Times the decoding steps of an :class:`~robmrag.generate.mllm.MLLMGenerator` whose answers
+    are format-constrained: wraps the logits processor it hands ``generate`` (called once per
+    step) and each chunk it generates, and keeps, per chunk, the time from the chunk's start to
+    the first step and each step's start and end."""
+
+    def __init__(self, gen: Any) -> None:
+        from transformers import LogitsProcessor
+
+        self.chunks: list[tuple[float, list[tuple[float, float]]]] = []
+        clock = self
+
+        class Timed(LogitsProcessor):
+            def __init__(self, inner: Any) -> None:
+                self.inner = inner
+
+            def __call__(self, input_ids: Any, scores: Any) -> Any:
+                t0 = time.perf_counter()
+                out = self.inner(input_ids, scores)
+                if clock.chunks:
+                    clock.chunks[-1][1].append((t0, time.perf_counter()))
+                return out
+
+        constraint, chunk = gen._answer_constraint, gen._generate_chunk
+        gen._answer_constraint = lambda *a, **k: Timed(constraint(*a, **k))
+
+        def timed_chunk(inputs: Any) -> Any:
+            self.chunks.append((time.perf_counter(), []))
+            return chunk(inputs)
+
+        gen._generate_chunk = timed_chunk
+
+    def reset(self) -> None:
+        self.chunks = []
+
+    def summary(self) -> dict[str, float | None]:
+        """Means over the chunks since :meth:`reset` (``None`` where no step was timed: free
+        decoding has no processor to time)."""
+        first = [calls[0][0] - t0 for t0, calls in self.chunks if calls]
+        steps = [b[0] - a[0] for _, calls in self.chunks for a, b in pairwise(calls)]
+        inside = [e - s for _, calls in self.chunks for s, e in calls]
+
+        def mean(xs: list[float], scale: float) -> float | None:
+            return round(scale * sum(xs) / len(xs), 4) if xs else None
+
+        return {"first_step_s": mean(first, 1.0), "step_ms": mean(steps, 1e3),
+                "constraint_ms": mean(inside, 1e3)}
 
 
 def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repeats: int,
@@ -48,12 +102,16 @@ def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repe
     rows, first = [], None
     for b in batches:
         gen = MLLMGenerator(dataclasses.replace(cfg, batch_size=b), bundle=bundle)
+        clock = StepClock(gen)
         gen.generate_batch(inputs[:b])  # warm-up: kernels, allocator, the constraint's masks
-        times, texts, n_tokens = [], [], []
+        times, texts, n_tokens, steps = [], [], [], {}
         for _ in range(repeats):
+            clock.reset()
             t0 = time.perf_counter()
             answers = gen.generate_batch(inputs)
             times.append(time.perf_counter() - t0)
+            if times[-1] == min(times):
+                steps = clock.summary()
             texts, n_tokens = [r.text for r in answers], [r.n_new_tokens for r in answers]
         first = texts if first is None else first
         best = min(times)
@@ -61,7 +119,7 @@ def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repe
                      "answers_per_s": round(n / best, 2),
                      "same_answers_as_first": sum(a == c for a, c in zip(texts, first, strict=True)),
                      # the tokens generated per answer: the time per answer follows them
-                     "answer_tokens_mean": round(sum(n_tokens) / len(n_tokens), 1)})
+                     "answer_tokens_mean": round(sum(n_tokens) / len(n_tokens), 1), **steps})
     return {"rows": rows, "device": str(gen.device), "torch_threads": threads,
             "sample_answer": first[0] if first else None,
             "dtype": str(next(bundle.model.parameters()).dtype).removeprefix("torch.")}
@@ -110,7 +168,8 @@ def main(argv: list[str] | None = None) -> None:
                        args.device, args.threads, args.params)
     out = {"what": f"{args.n} answers through MLLMGenerator.generate_batch at each batch size "
                    "(best of the repeats); same_answers_as_first counts the answers equal to the "
-                   "first batch size's",
+                   "first batch size's; first_step_s, step_ms and constraint_ms: the means of the best "
+                   "repeat's generations (module docstring)",
            "checkpoint": args.checkpoint or (
                f"UNTRAINED embedded {args.untrained_size} (random weights, built by the script: "
                "a throughput stand-in for a trained checkpoint of that size)"),
@@ -122,7 +181,9 @@ def main(argv: list[str] | None = None) -> None:
     args.out.write_text(json.dumps(out, indent=2) + "\n")
     for r in result["rows"]:
         print(f"batch {r['batch_size']}: {r['answers_per_s']} answers/s, "
-              f"{r['same_answers_as_first']}/{args.n} answers as the first")
+              f"{r['same_answers_as_first']}/{args.n} answers as the first; first step "
+              f"{r['first_step_s']} s, then {r['step_ms']} ms a step "
+              f"({r['constraint_ms']} ms of it the constraint)")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,9 @@ def test_writes_a_row_per_batch_size_and_compares_the_answers(tmp_path: Path,
     assert [r["batch_size"] for r in got["rows"]] == [1, 3] and got["device"] == "cpu"
     assert all(r["answers_per_s"] > 0 and r["answer_tokens_mean"] > 0 for r in got["rows"])
     assert isinstance(got["sample_answer"], str)
+    # the step clock: a first step (prompts and prefill), later steps, the constraint inside them
+    for r in got["rows"]:
+        assert r["first_step_s"] > 0 and r["step_ms"] > r["constraint_ms"] > 0, r
     # the first batch size compares with itself; a left-padded batch answers as each alone
     assert [r["same_answers_as_first"] for r in got["rows"]] == [3, 3]
 
@@ -37,6 +40,17 @@ def test_times_an_untrained_model_of_a_named_size(tmp_path: Path) -> None:
     got = json.loads(out.read_text())
     assert got["checkpoint"].startswith("UNTRAINED embedded xs")
     assert got["rows"][0]["same_answers_as_first"] == 2 and got["rows"][0]["answers_per_s"] > 0
+
+
+def test_the_step_clock_times_nothing_where_no_step_called_the_constraint() -> None:
+    """Free decoding hands generate no processor: the clock reports no step rather than 0."""
+    from types import SimpleNamespace
+
+    gen = SimpleNamespace(_answer_constraint=lambda *a: None, _generate_chunk=lambda inputs: [])
+    clock = bench.StepClock(gen)
+    gen._generate_chunk([])
+    assert len(clock.chunks) == 1
+    assert clock.summary() == {"first_step_s": None, "step_ms": None, "constraint_ms": None}
 
 
 def test_an_unknown_untrained_size_is_refused_by_name(tmp_path: Path) -> None:
