@@ -24,7 +24,12 @@
 #      resume, so a later call 3 with ALL_STAGES=evaluate_all goes on with the same adapter,
 #      where pretrain / finetune would train afresh); then (LORA=0: not) LoRA at Qwen2-VL's 2B
 #      and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
-#      `robmrag bench scaling` on 1..16 workers
+#      `robmrag bench scaling` on 1..16 workers. With ALL=1 GEN_BENCH=1, before the All stages,
+#      scripts/bench_service_generate.py times the served generation of an untrained model of
+#      the profile's size for 16 workers at 1, 2 and 4 service copies (about 2 minutes);
+#      ALL_REPLICAS=N runs the All stages with serve.replicas N instead of the slice's, and
+#      ALL_REPLICAS=best with the count that bench found fastest (a serving setting: the rows
+#      are the same at any count, tests/sim/test_kb_build.py, and resume across counts)
 #   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000; on an H100 its 16,178 trials took about 750 s and its
@@ -75,6 +80,14 @@ TRAIN_OVR=("base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}"
 # the evaluation's workers wait for it
 gsplat_compile() { (python3 -c "from robmrag.refine.render import compare_backends as c; \
   print(c(2000, 64, 64))" > "$OUT/gsplat_compile.log" 2>&1 &); }
+gen_bench() { timeout "${GEN_BENCH_SECONDS:-150}" python3 scripts/bench_service_generate.py \
+  "$OUT/bench_service_generate_gpu.json" --untrained-size m --params profiles/paper.yaml \
+  --device cuda --workers 16 --requests "${GEN_BENCH_REQUESTS:-6}" --replicas 1 2 4 2>&1 \
+  | tee "$OUT/bench_service_generate.log"; }
+# the replica count of that bench's highest answers/s (the slice's own where it did not finish)
+best_replicas() { python3 -c "import json, sys; r = json.load(open(sys.argv[1]))['replicas']; \
+  print(max(r, key=lambda k: r[k]['answers_per_s']))" "$OUT/bench_service_generate_gpu.json" \
+  2>/dev/null || echo "${SERVE_REPLICAS:-4}"; }
 lora() { timeout "$1" python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b \
   --steps 10 --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"; }
 case $call in
@@ -105,7 +118,15 @@ case $call in
     # profile's training); every row is in .slice/evaluate/all as it comes
     if [ "${ALL:-0}" = 1 ]; then
       gsplat_compile
-      slice "${ALL_SECONDS:-400}" "${ALL_STAGES:-pretrain,finetune,evaluate_all}" "${TRAIN_OVR[@]}"
+      [ "${GEN_BENCH:-0}" = 1 ] && gen_bench
+      all_ovr=()
+      if [ -n "${ALL_REPLICAS:-}" ]; then
+        r=$ALL_REPLICAS; [ "$r" = best ] && r=$(best_replicas)
+        echo "All stages with serve.replicas=$r" | tee -a "$OUT/slice_call$call.log"
+        all_ovr=("serve.replicas=$r")
+      fi
+      slice "${ALL_SECONDS:-400}" "${ALL_STAGES:-pretrain,finetune,evaluate_all}" "${TRAIN_OVR[@]}" \
+        "${all_ovr[@]}"
     fi
     cp -r .slice/evaluate "$OUT/evaluate" 2>/dev/null
     [ "${LORA:-1}" = 1 ] && lora 300
