@@ -28,8 +28,9 @@
 #      scripts/bench_service_generate.py times the served generation of an untrained model of
 #      the profile's size for 16 workers at 1, 2 and 4 service copies (about 2 minutes);
 #      ALL_REPLICAS=N runs the All stages with serve.replicas N instead of the slice's, and
-#      ALL_REPLICAS=best with the count that bench found fastest (a serving setting: the rows
-#      are the same at any count, tests/sim/test_kb_build.py, and resume across counts)
+#      ALL_REPLICAS=best with the count that bench found fastest, in this call or an earlier
+#      one on the same machine (a serving setting: the rows are the same at any count,
+#      tests/sim/test_kb_build.py, and resume across counts)
 #   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000; on an H100 its 16,178 trials took about 750 s and its
@@ -80,13 +81,14 @@ TRAIN_OVR=("base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}"
 # the evaluation's workers wait for it
 gsplat_compile() { (python3 -c "from robmrag.refine.render import compare_backends as c; \
   print(c(2000, 64, 64))" > "$OUT/gsplat_compile.log" 2>&1 &); }
+# its JSON stays in .slice/ too, for a later call's ALL_REPLICAS=best (each call empties $OUT)
 gen_bench() { timeout "${GEN_BENCH_SECONDS:-150}" python3 scripts/bench_service_generate.py \
-  "$OUT/bench_service_generate_gpu.json" --untrained-size m --params profiles/paper.yaml \
+  .slice/bench_service_generate_gpu.json --untrained-size m --params profiles/paper.yaml \
   --device cuda --workers 16 --requests "${GEN_BENCH_REQUESTS:-6}" --replicas 1 2 4 2>&1 \
-  | tee "$OUT/bench_service_generate.log"; }
+  | tee "$OUT/bench_service_generate.log"; cp .slice/bench_service_generate_gpu.json "$OUT/"; }
 # the replica count of that bench's highest answers/s (the slice's own where it did not finish)
 best_replicas() { python3 -c "import json, sys; r = json.load(open(sys.argv[1]))['replicas']; \
-  print(max(r, key=lambda k: r[k]['answers_per_s']))" "$OUT/bench_service_generate_gpu.json" \
+  print(max(r, key=lambda k: r[k]['answers_per_s']))" .slice/bench_service_generate_gpu.json \
   2>/dev/null || echo "${SERVE_REPLICAS:-4}"; }
 lora() { timeout "$1" python3 scripts/lora_scale.py "$OUT/lora_scale_gpu.json" --sizes 2b,7b \
   --steps 10 --batch 4 --gen-batch 16 --adapters /tmp/adapters 2>&1 | tee "$OUT/lora_scale.log"; }
