@@ -141,38 +141,55 @@ def untrained_checkpoint(size: str, params: Path, out_dir: Path) -> str:
     return str(out_dir)
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
-    ap.add_argument("out", type=Path)
+def add_model_arguments(ap: argparse.ArgumentParser) -> None:
+    """``--checkpoint`` or ``--untrained-size``, ``--adapter`` and ``--params`` (the generation
+    benches share them)."""
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint")
     src.add_argument("--untrained-size", help="a key of robmrag.generate.embedded.SIZES "
                      "(module docstring)")
     ap.add_argument("--adapter", default=None)
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+
+
+def model_checkpoint(args: argparse.Namespace, tmp: Path, who: str) -> str:
+    """The checkpoint the arguments name: ``--checkpoint``, or an untrained model of
+    ``--untrained-size`` built into ``tmp``; an adapter on an untrained model is refused."""
+    if args.untrained_size and args.adapter:
+        raise SystemExit(f"{who}: --adapter goes with --checkpoint, not with --untrained-size "
+                         "(an adapter was trained on another model's weights)")
+    return args.checkpoint or untrained_checkpoint(args.untrained_size, args.params,
+                                                   tmp / "untrained")
+
+
+def checkpoint_label(args: argparse.Namespace) -> str:
+    """What the metrics say the model was (an untrained one named as the stand-in it is)."""
+    return args.checkpoint or (
+        f"UNTRAINED embedded {args.untrained_size} (random weights, built by the script: a "
+        "throughput stand-in for a trained checkpoint of that size)")
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    ap.add_argument("out", type=Path)
+    add_model_arguments(ap)
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 4, 8, 16])
     ap.add_argument("--n", type=int, default=16, help="inputs answered at each batch size")
     ap.add_argument("--repeats", type=int, default=3, help="runs per batch size (best kept)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     args = ap.parse_args(argv)
-    if args.untrained_size and args.adapter:
-        raise SystemExit("bench_generate_batch: --adapter goes with --checkpoint, not with "
-                         "--untrained-size (an adapter was trained on another model's weights)")
     import torch
 
     with tempfile.TemporaryDirectory() as tmp:
-        checkpoint = args.checkpoint or untrained_checkpoint(args.untrained_size, args.params,
-                                                             Path(tmp) / "untrained")
+        checkpoint = model_checkpoint(args, Path(tmp), "bench_generate_batch")
         result = bench(checkpoint, args.adapter, args.batches, args.n, args.repeats,
                        args.device, args.threads, args.params)
     out = {"what": f"{args.n} answers through MLLMGenerator.generate_batch at each batch size "
                    "(best of the repeats); same_answers_as_first counts the answers equal to the "
                    "first batch size's; first_step_s, step_ms and constraint_ms: the means of the best "
                    "repeat's generations (module docstring)",
-           "checkpoint": args.checkpoint or (
-               f"UNTRAINED embedded {args.untrained_size} (random weights, built by the script: "
-               "a throughput stand-in for a trained checkpoint of that size)"),
+           "checkpoint": checkpoint_label(args),
            "adapter": args.adapter, "n": args.n,
            "repeats": args.repeats, "machine": platform.machine(), "torch": torch.__version__,
            "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,

@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench_generate_batch import untrained_checkpoint
+from bench_generate_batch import add_model_arguments, checkpoint_label, model_checkpoint
 
 
 def generate_parts(checkpoint: str, adapter: str | None, params: str, device: str
@@ -106,11 +106,7 @@ def bench(checkpoint: str, adapter: str | None, params: Path, device: str, worke
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("out", type=Path)
-    src = ap.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint")
-    src.add_argument("--untrained-size", help="a key of robmrag.generate.embedded.SIZES")
-    ap.add_argument("--adapter", default=None)
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    add_model_arguments(ap)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--workers", type=int, default=4)
     ap.add_argument("--requests", type=int, default=4, help="answers each worker asks for")
@@ -118,22 +114,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--max-batch", type=int, default=16, help="serve.max_batch")
     ap.add_argument("--max-wait-ms", type=float, default=5.0, help="serve.max_wait_ms")
     args = ap.parse_args(argv)
-    if args.untrained_size and args.adapter:
-        raise SystemExit("bench_service_generate: --adapter goes with --checkpoint, not with "
-                         "--untrained-size")
     import torch
 
     with tempfile.TemporaryDirectory() as tmp:
-        checkpoint = args.checkpoint or untrained_checkpoint(args.untrained_size, args.params,
-                                                             Path(tmp) / "untrained")
+        checkpoint = model_checkpoint(args, Path(tmp), "bench_service_generate")
         runs = bench(checkpoint, args.adapter, args.params, args.device, args.workers,
                      args.requests, args.replicas, args.max_batch, args.max_wait_ms)
     out = {"what": f"{args.workers} workers x {args.requests} answers, one request at a time, "
                    "through each count of service copies holding the generate part alone "
                    "(module docstring)",
-           "checkpoint": args.checkpoint or (
-               f"UNTRAINED embedded {args.untrained_size} (random weights, built by the script: "
-               "a throughput stand-in for a trained checkpoint of that size)"),
+           "checkpoint": checkpoint_label(args),
            "adapter": args.adapter, "params": str(args.params), "device": args.device,
            "workers": args.workers, "requests_per_worker": args.requests,
            "max_batch": args.max_batch, "max_wait_ms": args.max_wait_ms,
