@@ -84,6 +84,14 @@ class StepClock:
                 "constraint_ms": mean(inside, 1e3)}
 
 
+def synthetic_inputs(n: int, side: int, seed: int = 0) -> list[Any]:
+    """``n`` generation inputs of ``side``-pixel pictures (a scene, a reference with its dot and
+    a completion frame; :func:`robmrag.generate.train.synthetic_pose_examples`)."""
+    from robmrag.generate.train import synthetic_pose_examples
+
+    return [ex.input for ex in synthetic_pose_examples(n, side, seed=seed, with_completion=True)]
+
+
 def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repeats: int,
           device: str, threads: int, params: Path) -> dict[str, Any]:
     """The rows of the benchmark (module docstring)."""
@@ -91,14 +99,12 @@ def bench(checkpoint: str, adapter: str | None, batches: list[int], n: int, repe
 
     from robmrag.config import load_params
     from robmrag.generate.mllm import MLLMGenerator, load_mllm
-    from robmrag.generate.train import synthetic_pose_examples
-
     torch.set_num_threads(threads)
     _, P = load_params(params)
     cfg = dataclasses.replace(P.generator, checkpoint=checkpoint, adapter=adapter, device=device)
     bundle = load_mllm(checkpoint, adapter=adapter, device=device)
     side = int(getattr(bundle, "image_side", None) or 112)
-    inputs = [ex.input for ex in synthetic_pose_examples(n, side, seed=0, with_completion=True)]
+    inputs = synthetic_inputs(n, side)
     rows, first = [], None
     for b in batches:
         gen = MLLMGenerator(dataclasses.replace(cfg, batch_size=b), bundle=bundle)

@@ -31,7 +31,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench_generate_batch import add_model_arguments, checkpoint_label, model_checkpoint
+from bench_generate_batch import (
+    add_model_arguments,
+    checkpoint_label,
+    model_checkpoint,
+    synthetic_inputs,
+)
 
 
 def generate_parts(checkpoint: str, adapter: str | None, params: str, device: str
@@ -48,16 +53,10 @@ def generate_parts(checkpoint: str, adapter: str | None, params: str, device: st
     return {"generate": Part(gen.generate_batch, f"MLLM {checkpoint}", str(gen.device))}
 
 
-def _inputs(n: int, side: int, seed: int) -> list[Any]:
-    from robmrag.generate.train import synthetic_pose_examples
-
-    return [ex.input for ex in synthetic_pose_examples(n, side, seed=seed, with_completion=True)]
-
-
 def _ask(args: tuple) -> float:
     """One worker: ``n`` answers, one request at a time; its wall time."""
     client, n, side, seed = args
-    inputs = _inputs(n, side, seed)
+    inputs = synthetic_inputs(n, side, seed)
     t0 = time.perf_counter()
     for inp in inputs:
         client.call("generate", [inp])
@@ -87,7 +86,7 @@ def bench(checkpoint: str, adapter: str | None, params: Path, device: str, worke
         with ReplicatedService(make, n) as svc:
             for replica in svc.services:  # warm-up, every copy: kernels, the constraint's masks
                 warm = replica.client()
-                warm.call("generate", _inputs(1, side, 99))
+                warm.call("generate", synthetic_inputs(1, side, 99))
                 warm.close()
             client = svc.client()
             with ctx.Pool(workers) as pool:

@@ -85,7 +85,7 @@ gsplat_compile() { (python3 -c "from robmrag.refine.render import compare_backen
 gen_bench() { timeout "${GEN_BENCH_SECONDS:-150}" python3 scripts/bench_service_generate.py \
   .slice/bench_service_generate_gpu.json --untrained-size m --params profiles/paper.yaml \
   --device cuda --workers 16 --requests "${GEN_BENCH_REQUESTS:-6}" --replicas 1 2 4 2>&1 \
-  | tee "$OUT/bench_service_generate.log"; cp .slice/bench_service_generate_gpu.json "$OUT/"; }
+  | tee "$OUT/bench_service_generate.log"; cp .slice/bench_service_generate_gpu.json "$OUT/" 2>/dev/null; }
 # the replica count of that bench's highest answers/s (the slice's own where it did not finish)
 best_replicas() { python3 -c "import json, sys; r = json.load(open(sys.argv[1]))['replicas']; \
   print(max(r, key=lambda k: r[k]['answers_per_s']))" .slice/bench_service_generate_gpu.json \
