@@ -74,9 +74,11 @@ OVR=(base.data_dir=.slice base.reports_dir=.slice/reports "kb.sim_records_per_ca
 slice() { timeout "$1" python3 scripts/paper_slice.py ".slice/call$call.json" "$2" "${OVR[@]}" \
   "${@:3}" 2>&1 | tee -a "$OUT/slice_call$call.log"; }
 # the All setting's short training of one seed (a throughput run, not the profile's training),
-# the same overrides wherever its stages run (calls 2 and 3)
+# the same overrides wherever its stages run (calls 2 and 3); ALL_VALIDATION=0 holds out no
+# train instance, so the fine-tuning skips its validation episodes (about 75 s on an H200)
 TRAIN_OVR=("base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}"
-           "finetune.steps=${ALL_STEPS:-300}" "finetune.no_reference_steps=${ALL_NOREF_STEPS:-0}")
+           "finetune.steps=${ALL_STEPS:-300}" "finetune.no_reference_steps=${ALL_NOREF_STEPS:-0}"
+           "pretrain.validation_instances_per_category=${ALL_VALIDATION:-1}")
 # gsplat's CUDA extension compiles (about 90 s; once per machine) beside what a call runs first;
 # the evaluation's workers wait for it
 gsplat_compile() { (python3 -c "from robmrag.refine.render import compare_backends as c; \
