@@ -281,5 +281,8 @@ report: {delta: 0.01, denominator: strict, n_boot: 1000, paper_results: robmrag/
 # Where the evaluations run a method's neural parts (robmrag/serve): in_worker (each simulation
 # worker its own; fastest on CPU) or service (one per machine, batching the workers' requests: a
 # spawned process, or a Ray actor holding `gpus` GPUs under base.backend ray; `replicas` copies of it,
-# each serving its share of the workers: its CPU work side by side). Same rows either way.
-serve: {mode: in_worker, max_batch: 16, max_wait_ms: 5.0, gpus: auto, threads: null, replicas: 1}
+# each serving its share of the workers: its CPU work side by side; `part_replicas` holds the named
+# parts apart, in copies of their own, e.g. {generate: 1}: one MLLM for every worker). Same rows
+# either way.
+serve: {mode: in_worker, max_batch: 16, max_wait_ms: 5.0, gpus: auto, threads: null, replicas: 1,
+  part_replicas: {}}

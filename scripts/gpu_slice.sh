@@ -32,6 +32,12 @@
 #      one on the same machine (a serving setting: the rows are the same at any count,
 #      tests/sim/test_kb_build.py, and resume across counts)
 #   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
+#   allb: after ALL=1's All stages, the All evaluation once more from a cold data folder of its
+#      own (.slice_b: the same assets, KB, test set and trained weights; no rows, no reference
+#      cache) with ALLB_PART_REPLICAS as serve.part_replicas (default {generate: 1}: one MLLM
+#      for every worker, the encoders and the refinement in serve.replicas copies), for ALLB_SECONDS:
+#      a throughput pair on one warm machine (the same ALL_STEPS / ALL_VALIDATION as the All
+#      stages; the rows are the same for any split)
 # Overrides of profiles/paper.yaml: the KB's simulated records per category (KB_PER_CATEGORY,
 # default 300 of the profile's 1000; on an H100 its 16,178 trials took about 750 s and its
 # features 134 s, which with the zero-shot evaluation fills most of a 30-minute device budget,
@@ -137,6 +143,15 @@ case $call in
     [ "${SCALING_N:-0}" -gt 0 ] && timeout 240 python3 -m robmrag.cli bench scaling \
       --n "$SCALING_N" --workers-list 1 2 4 8 16 --figure "$OUT/sim_scaling_gpu.png" \
       --metrics "$OUT/bench_scaling_gpu.json" 2>&1 | tee "$OUT/bench_scaling.log"
+    ;;
+  allb)
+    mkdir -p .slice_b
+    for d in assets pretrain finetune; do ln -sfn "$PWD/.slice/$d" ".slice_b/$d"; done
+    timeout "${ALLB_SECONDS:-240}" python3 scripts/paper_slice.py .slice/callallb.json \
+      evaluate_all "${OVR[@]}" "${TRAIN_OVR[@]}" base.data_dir=.slice_b \
+      base.reports_dir=.slice_b/reports kb.dir=.slice/kb testset.dir=.slice/testset \
+      "serve.part_replicas=${ALLB_PART_REPLICAS:-{generate: 1\}}" 2>&1 | tee -a "$OUT/slice_callallb.log"
+    cp -r .slice_b/evaluate "$OUT/evaluate_b" 2>/dev/null
     ;;
   ab)
     # AB_OLD=DIR (carry it): the zero-shot evaluation again with another commit's robmrag and

@@ -148,39 +148,67 @@ def refine_view(P: Any, view: RefView, contact_px: tuple[float, float], up: np.n
                             imd_many=scorer.many if batches_candidates(dense) else None)
 
 
-def robmrag_parts(P: Any, spec: MethodSpec) -> dict[str, Any]:
-    """RobMRAG's neural parts for an inference service (built in the service process): the
-    query encoders (``text``, ``image``, ``dense``), the refinement (``refine``: an item is the
-    keyword arguments of :func:`refine_view` but ``P``, ``dense`` and ``lifter``) and, for an MLLM
-    generator run in-process, the generator (``generate``: an item is a
-    :class:`robmrag.generate.prompt.GenerationInput`, a batch one left-padded generation)."""
-    from robmrag.generate.registry import build_pose_generator, pose_generator
+def robmrag_part_names(P: Any, spec: MethodSpec) -> tuple[str, ...]:
+    """The names of :func:`robmrag_parts`'s parts for ``spec``: the query encoders, the
+    refinement and, for an MLLM generator run in-process (not the transfer generator, not one
+    behind an OpenAI-compatible server), the generator."""
+    from robmrag.generate.registry import pose_generator
+    from robmrag.serve.inference import ENCODER_BATCH_METHODS
+
+    names = (*ENCODER_BATCH_METHODS, "refine")
+    if pose_generator(spec.generator).kind != "transfer" \
+            and getattr(P.generator, "backend", None) != "openai":
+        names += ("generate",)
+    return names
+
+
+def robmrag_parts(P: Any, spec: MethodSpec, only: Any = None) -> dict[str, Any]:
+    """RobMRAG's neural parts for an inference service (built in the service process), those of
+    :func:`robmrag_part_names` that ``only`` names where it is given: the query encoders
+    (``text``, ``image``, ``dense``), the refinement (``refine``: an item is the keyword
+    arguments of :func:`refine_view` but ``P``, ``dense`` and ``lifter``) and the generator
+    (``generate``: an item is a :class:`robmrag.generate.prompt.GenerationInput`, a batch one
+    left-padded generation). The refinement computes its IMD with the dense encoder, which is
+    built for it also where ``only`` leaves the ``dense`` part out."""
+    from robmrag.generate.registry import build_pose_generator
     from robmrag.refine.gaussians import RGBDLifter
     from robmrag.serve.inference import Part, encoder_parts
 
-    parts = encoder_parts(P.encoders.as_dict())
-    dense = parts["dense"]
+    names = [n for n in robmrag_part_names(P, spec) if only is None or n in only]
+    encoders = P.encoders.as_dict()
+    parts = encoder_parts({k: v for k, v in encoders.items()
+                           if k in names or (k == "dense" and "refine" in names)})
 
-    class _Dense:  # the part as an encoder for the IMD of refinement
-        features = staticmethod(dense.fn)
-        device = dense.device
+    class _Dense:  # the dense part as an encoder, for the IMD of refinement (built on first use)
+        device = "cpu"
 
-    lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
+        @staticmethod
+        def features(batch: Any) -> Any:
+            return _dense_part().fn(batch)
 
-    def refine(items: list[dict]) -> list[Any]:
-        return [refine_view(P, dense=_Dense, lifter=lifter, **it) for it in items]
+    def _dense_part() -> Part:
+        if "dense" not in parts:
+            parts["dense"] = encoder_parts({"dense": encoders["dense"]})["dense"]
+        return parts["dense"]
 
-    from robmrag.refine.render import resolve_backend
+    if "dense" in parts:
+        _Dense.device = parts["dense"].device
+    if "refine" in names:
+        lifter = RGBDLifter(stride=P.refine.stride, backend=P.refine.backend)
 
-    backend = str(resolve_backend(P.refine.backend))
-    parts["refine"] = Part(refine, f"RGB-D Gaussian lifting + gsplat ({backend}) + dense IMD",
-                           backend)
-    kind = pose_generator(spec.generator).kind
-    if kind != "transfer" and getattr(P.generator, "backend", None) != "openai":
+        def refine(items: list[dict]) -> list[Any]:
+            return [refine_view(P, dense=_Dense, lifter=lifter, **it) for it in items]
+
+        from robmrag.refine.render import resolve_backend
+
+        backend = str(resolve_backend(P.refine.backend))
+        parts["refine"] = Part(refine, f"RGB-D Gaussian lifting + gsplat ({backend}) + dense IMD",
+                               backend)
+    if "generate" in names:
         gen = build_pose_generator(P, spec, lambda: _Dense)
         parts["generate"] = Part(gen.generate_batch, _generator_description(gen, spec),
                                  str(getattr(gen, "device", "cpu")))
-    return parts
+    return {n: parts[n] for n in names}
 
 
 def _generator_description(gen: Any, spec: MethodSpec) -> str:

@@ -114,12 +114,21 @@ def _kb(P: Any) -> Any:
     return robmrag.kb.load(kb_dir(P))
 
 
-def encoder_parts_of(P: Any, spec: Any) -> dict[str, Any]:
+def encoder_parts_of(P: Any, spec: Any, only: Any = None) -> dict[str, Any]:
     """The served parts of the retrieval and transfer baselines: the ``encoders`` section's
-    query encoders (``serve.mode: service``, :mod:`robmrag.serve.method`)."""
+    query encoders (``serve.mode: service``, :mod:`robmrag.serve.method`), those in ``only``
+    where it is given."""
     from robmrag.serve.inference import encoder_parts
 
-    return encoder_parts(P.encoders.as_dict())
+    return encoder_parts({k: v for k, v in P.encoders.as_dict().items()
+                          if only is None or k in only})
+
+
+def encoder_part_names(P: Any, spec: Any) -> tuple[str, ...]:
+    """The names of :func:`encoder_parts_of`'s parts."""
+    from robmrag.serve.inference import ENCODER_BATCH_METHODS
+
+    return tuple(ENCODER_BATCH_METHODS)
 
 
 def served_encoders(service: Any) -> dict[str, Any] | None:
@@ -165,7 +174,8 @@ class RandomReference(_Base):
 @register_method("random_reference",
                  summary="the transfer generator fed a random KB simulation record",
                  stands_in_for="RobMRAG without retrieval (what retrieval adds)",
-                 differs="no retrieval, no refinement", parts=encoder_parts_of)
+                 differs="no retrieval, no refinement", parts=encoder_parts_of,
+                 part_names=encoder_part_names)
 def _random_reference(P: Any, spec: Any, cfg: NoOptions,
                       service: Any = None) -> RandomReference:
     return RandomReference(P, spec, service)
@@ -237,6 +247,7 @@ class RAMStyle(_Base):
                  differs="EfficientNet-Lite0 features for DIFT/SD; the project's cascade for its "
                          "unreleased retrieval; direction from the depth normal and the camera "
                          "axes instead of GSNet grasps and normal clusters",
-                 parts=encoder_parts_of)
+                 parts=encoder_parts_of,
+                 part_names=encoder_part_names)
 def _ram(P: Any, spec: Any, cfg: NoOptions, service: Any = None) -> RAMStyle:
     return RAMStyle(P, spec, service)

@@ -10,7 +10,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from robmrag.methods.baselines import _Base, _kb, encoder_parts_of, served_encoders
+from robmrag.methods.baselines import (
+    _Base,
+    _kb,
+    encoder_part_names,
+    encoder_parts_of,
+    served_encoders,
+)
 from robmrag.methods.registry import NoOptions, register_method
 from robmrag.sim.types import EpisodeSpec, Observation, PoseAction
 
@@ -55,6 +61,7 @@ class CopyReference(_Base):
                  stands_in_for="nearest-reference pose copying: retrieval with no "
                                "correspondence, refinement or generation",
                  differs="not a published method; RobMRAG's own retrieval",
-                 parts=encoder_parts_of)
+                 parts=encoder_parts_of,
+                 part_names=encoder_part_names)
 def _copy_reference(P: Any, spec: Any, cfg: NoOptions, service: Any = None) -> CopyReference:
     return CopyReference(P, spec, service)

@@ -49,10 +49,14 @@ class MethodEntry:
         differs: How it differs from that original.
         trained: Whether it needs trained weights (then it runs once per training seed).
         weights: ``weights(P, seed) -> [folders]`` it loads (fingerprinted), for a trained one.
-        parts: ``parts(P, spec) -> {name: part}``: the neural parts it can run in an inference
-            service (built in the service process; :mod:`robmrag.serve.method`), or ``None``
-            (it always runs in its worker). A method with parts is built with
-            ``build(P, spec, config, service=client)`` when ``serve.mode`` is ``service``.
+        parts: ``parts(P, spec, only=None) -> {name: part}``: the neural parts it can run in
+            an inference service (built in the service process; :mod:`robmrag.serve.method`),
+            only those named in ``only`` where it is given (``serve.part_replicas`` puts parts
+            in service processes of their own), or ``None`` (it always runs in its worker). A
+            method with parts is built with ``build(P, spec, config, service=client)`` when
+            ``serve.mode`` is ``service``.
+        part_names: ``part_names(P, spec) -> names``: the parts ``parts`` builds for ``spec``
+            (without building them), for a method with parts.
     """
 
     name: str
@@ -63,7 +67,8 @@ class MethodEntry:
     differs: str
     trained: bool = False
     weights: Callable[[Any, int], list[Path]] | None = None
-    parts: Callable[[Any, Any], dict[str, Any]] | None = None
+    parts: Callable[..., dict[str, Any]] | None = None
+    part_names: Callable[[Any, Any], tuple[str, ...]] | None = None
 
 
 METHODS: dict[str, MethodEntry] = {}
@@ -77,15 +82,19 @@ class NoOptions:
 def register_method(name: str, *, config: type = NoOptions, summary: str, stands_in_for: str,
                     differs: str, trained: bool = False,
                     weights: Callable[[Any, int], list[Path]] | None = None,
-                    parts: Callable[[Any, Any], dict[str, Any]] | None = None
+                    parts: Callable[..., dict[str, Any]] | None = None,
+                    part_names: Callable[[Any, Any], tuple[str, ...]] | None = None
                     ) -> Callable[[Callable], Callable]:
-    """Register ``build(P, spec, config) -> Method`` as method ``name``."""
+    """Register ``build(P, spec, config) -> Method`` as method ``name`` (``parts`` and
+    ``part_names`` come together: :class:`MethodEntry`)."""
+    if (parts is None) != (part_names is None):
+        raise ValueError(f"method {name!r}: parts and part_names are given together")
 
     def deco(build: Callable) -> Callable:
         if name in METHODS:
             raise ValueError(f"method {name!r} registered twice")
         METHODS[name] = MethodEntry(name, build, config, summary, stands_in_for, differs,
-                                    trained, weights, parts)
+                                    trained, weights, parts, part_names)
         return build
 
     return deco

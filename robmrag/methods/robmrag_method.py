@@ -14,10 +14,16 @@ def _weights(P: Any, seed: int) -> list[Path]:
     return [p for p in (pretrain_dir(P, seed), finetune_dir(P, seed)) if p.is_dir()]
 
 
-def _parts(P: Any, spec: Any) -> dict[str, Any]:
+def _parts(P: Any, spec: Any, only: Any = None) -> dict[str, Any]:
     from robmrag.evaluate.method import robmrag_parts
 
-    return robmrag_parts(P, spec)
+    return robmrag_parts(P, spec, only)
+
+
+def _part_names(P: Any, spec: Any) -> tuple[str, ...]:
+    from robmrag.evaluate.method import robmrag_part_names
+
+    return robmrag_part_names(P, spec)
 
 
 @register_method("robmrag", summary="hierarchical multimodal retrieval, 3D-aware refinement and "
@@ -25,7 +31,8 @@ def _parts(P: Any, spec: Any) -> dict[str, Any]:
                  stands_in_for="RobMRAG (the paper's method)",
                  differs="stand-in encoders, RGB-D Gaussian lifting for TRELLIS, the embedded "
                          "MLLM for Qwen2-VL-7B (see the backends)",
-                 trained=False, weights=_weights, parts=_parts)
+                 trained=False, weights=_weights, parts=_parts,
+                 part_names=_part_names)
 def _robmrag(P: Any, spec: Any, cfg: NoOptions, service: Any = None) -> Any:
     from robmrag.evaluate.method import RobMRAGMethod
 

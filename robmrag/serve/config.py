@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from robmrag.errors import ConfigError
 
@@ -34,6 +34,12 @@ class ServeConfig:
             does its CPU work (preprocessing, the refinement's reconstruction and matching) on
             one interpreter; replicas do it side by side, for one copy of the parts (GPU
             memory) each and smaller batches. The rows are the same for any count.
+        part_replicas: Parts held apart from the others, by name, in that many copies of their
+            own (``{generate: 1}``: one MLLM per GPU, batching every worker's requests, while
+            the encoders and the refinement stay in :attr:`replicas` copies): a 7B generator
+            in every replica is one copy of its weights per replica. A name the method does
+            not serve is ignored (the baselines have no ``generate``); ``{}``: every part in
+            every replica. The rows are the same for any split.
     """
 
     mode: str = "in_worker"
@@ -42,6 +48,7 @@ class ServeConfig:
     gpus: int | str = "auto"
     threads: int | None = None
     replicas: int = 1
+    part_replicas: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         """Validate the values (``ConfigError`` naming the key)."""
@@ -62,3 +69,8 @@ class ServeConfig:
         if isinstance(self.replicas, bool) or not isinstance(self.replicas, int) \
                 or self.replicas < 1:
             raise ConfigError("serve.replicas", "an integer >= 1", got=self.replicas)
+        for part, copies in self.part_replicas.items():
+            if not isinstance(part, str) or isinstance(copies, bool) \
+                    or not isinstance(copies, int) or copies < 1:
+                raise ConfigError(f"serve.part_replicas.{part}",
+                                  "a part name mapped to an integer >= 1", got=copies)

@@ -686,3 +686,130 @@ class ReplicatedService:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def only_parts(factory: PartsFactory, only: Sequence[str] | None, *args: Any) -> dict[str, Any]:
+    """``factory(*args, only=only)``: the parts that ``only`` names (a service factory of its
+    own, module level so that it is pickled to the service process)."""
+    return factory(*args, only=only)
+
+
+def part_groups(names: Sequence[str], replicas: int, part_replicas: dict[str, int]
+                ) -> list[tuple[tuple[str, ...], int]]:
+    """How a method's parts ``names`` are shared out among service processes: the parts that
+    ``part_replicas`` names (``serve.part_replicas``), each in its own number of copies, the
+    others together in ``replicas`` copies; ``(names, copies)`` per group, the shared group
+    first (where it has a part). A name of ``part_replicas`` that is not in ``names`` is
+    ignored."""
+    apart = [n for n in names if n in part_replicas]
+    rest = tuple(n for n in names if n not in part_replicas)
+    return ([(rest, replicas)] if rest else []) + [((n,), part_replicas[n]) for n in apart]
+
+
+class RoutedClient:
+    """A worker's handle on a :class:`GroupedService`: each part's requests go to the client of
+    the group holding it (a :class:`ReplicatedClient`). Picklable (its clients are)."""
+
+    def __init__(self, routes: dict[str, Any]) -> None:
+        if not routes:
+            raise ValueError("RoutedClient: no parts")
+        self.routes = dict(routes)
+
+    def _clients(self) -> list[Any]:
+        """Each group's client once, in the order of the parts."""
+        out: list[Any] = []
+        for c in self.routes.values():
+            if not any(c is o for o in out):
+                out.append(c)
+        return out
+
+    def call(self, part: str, items: Sequence[Any]) -> list[Any]:
+        """See :meth:`ServiceClient.call` (the client of the part's group)."""
+        if part not in self.routes:
+            raise ServiceError(f"inference service: no part {part!r}; the service has "
+                               f"{sorted(self.routes)}")
+        return self.routes[part].call(part, items)
+
+    def info(self) -> dict[str, dict[str, str]]:
+        """See :meth:`ServiceClient.info` (every group's parts)."""
+        return {k: v for c in self._clients() for k, v in c.info().items()}
+
+    def samples(self) -> dict[str, Any]:
+        """Per part, its group's batches (:meth:`ReplicatedClient.samples`)."""
+        return {k: v for c in self._clients() for k, v in c.samples().items()}
+
+    def stats(self) -> dict[str, Any]:
+        """Per part, over its group's copies (:func:`samples_stats` of :meth:`samples`)."""
+        return samples_stats(self.samples())
+
+    def close(self) -> None:
+        """Close this process's connections (the services keep running)."""
+        for c in self._clients():
+            c.close()
+
+
+class GroupedService:
+    """A method's parts in groups of service processes (``serve.part_replicas``): each group a
+    :class:`ReplicatedService` of its own copies, holding only its parts (``make(names, i)``
+    builds copy ``i`` of the group of ``names``). With one group this is that group's
+    :class:`ReplicatedService`. Groups are started in order and closed in reverse order.
+    """
+
+    def __init__(self, make: Callable[[tuple[str, ...], int], Any],
+                 groups: Sequence[tuple[tuple[str, ...], int]]) -> None:
+        if not groups:
+            raise ValueError("GroupedService: no group of parts")
+        self.groups: list[tuple[tuple[str, ...], ReplicatedService]] = []
+        try:
+            for names, copies in groups:
+                self.groups.append(
+                    (tuple(names), ReplicatedService(lambda i, n=tuple(names): make(n, i),
+                                                     copies)))
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def services(self) -> list[Any]:
+        """Every copy of every group, in group order."""
+        return [s for _, g in self.groups for s in g.services]
+
+    @property
+    def restarts(self) -> int | None:
+        """Restarts of every process together (``None`` under Ray)."""
+        counts = [g.restarts for _, g in self.groups]
+        return None if any(c is None for c in counts) else sum(counts)
+
+    def client(self) -> RoutedClient:
+        """A handle to give workers (picklable)."""
+        routes: dict[str, Any] = {}
+        for names, g in self.groups:
+            c = g.client()
+            routes.update({n: c for n in names})
+        return RoutedClient(routes)
+
+    def stats(self) -> dict[str, Any]:
+        """Per part, over its group's copies (:meth:`ReplicatedService.stats`)."""
+        return {k: v for _, g in self.groups for k, v in g.stats().items()}
+
+    def items_per_replica(self) -> dict[str, list[int]]:
+        """Per part, the items each copy of its group served (how the workers were shared
+        out)."""
+        out: dict[str, list[int]] = {}
+        for _, g in self.groups:
+            per = g.replica_stats()
+            for part in per[0] if per else {}:
+                out[part] = [r[part]["items"] for r in per]
+        return out
+
+    def close(self) -> None:
+        """Stop every group, the last first."""
+        for _, g in reversed(self.groups):
+            g.close()
+        self.groups = []
+
+    def __enter__(self) -> GroupedService:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

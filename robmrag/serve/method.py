@@ -66,9 +66,11 @@ def method_service(P: Any, spec: Any, workers: int,
     from robmrag.methods import get_method
     from robmrag.parallel import threads_per_worker
     from robmrag.serve.inference import (
+        GroupedService,
         InferenceService,
         RayInferenceService,
-        ReplicatedService,
+        only_parts,
+        part_groups,
     )
 
     entry = get_method(spec.method)
@@ -77,29 +79,35 @@ def method_service(P: Any, spec: Any, workers: int,
     common = {"max_batch": S.max_batch, "max_wait_s": S.max_wait_ms / 1000.0,
               "torch_threads": threads}
     n = S.replicas
+    groups = part_groups(entry.part_names(P, spec), n, S.part_replicas)
+    copies = sum(c for _, c in groups)
     ray = P.base.backend == "ray"
 
-    def make(_: int) -> Any:
+    def make(names: tuple[str, ...], _: int) -> Any:
+        args = (entry.parts, names, P, spec)
         if ray:
-            return RayInferenceService(entry.parts, (P, spec), gpus=S.gpus,
+            return RayInferenceService(only_parts, args, gpus=S.gpus,
                                        ray_address=P.base.ray_address, local_cpus=workers,
-                                       gpu_fraction=1.0 / n, **common)
-        return InferenceService(entry.parts, (P, spec), **common)
+                                       gpu_fraction=1.0 / copies, **common)
+        return InferenceService(only_parts, args, **common)
 
-    svc = ReplicatedService(make, n)
-    where = (f"{n} Ray actor(s) holding {svc.services[0].gpus / n:g} GPU(s) each" if ray
-             else "process " + ", ".join(str(s.process.pid) for s in svc.services))
+    svc = GroupedService(make, groups)
+    where = "; ".join(
+        f"{', '.join(names)}: " + (f"{len(g.services)} Ray actor(s) holding "
+                                   f"{g.services[0].gpus / copies:g} GPU(s) each" if ray
+                                   else "process " + ", ".join(str(s.process.pid)
+                                                               for s in g.services))
+        for names, g in svc.groups)
     with svc:
         client = svc.client()
         info = client.info()
-        names = ", ".join(f"{k} [{v.get('device', '?')}]" for k, v in info.items())
-        print(f"serve[{spec.name}]: parts {names} in {where}, for {workers} worker(s); batches "
+        listed = ", ".join(f"{k} [{v.get('device', '?')}]" for k, v in info.items())
+        print(f"serve[{spec.name}]: parts {listed} in {where}, for {workers} worker(s); batches "
               f"of at most {S.max_batch}, waiting {S.max_wait_ms:g} ms", flush=True)
         try:
             yield client
         finally:
             stats = svc.stats()
-            replica_stats = svc.replica_stats()
             print("serve[" + spec.name + "]: " + "; ".join(
                 f"{k} {v['items']} items in {v['batches']} batches (mean "
                 f"{v['items'] / max(v['batches'], 1):.2f}, max {v['batch_size_max']}; median "
@@ -109,11 +117,13 @@ def method_service(P: Any, spec: Any, workers: int,
                 Path(stats_path).write_text(json.dumps(
                     {"where": where, "workers": workers, "serve": {
                         "max_batch": S.max_batch, "max_wait_ms": S.max_wait_ms,
-                        "torch_threads": threads, "replicas": n}, "info": info,
-                     "parts": stats,
-                     # how the workers' items were shared out among the replicas
-                     "items_per_replica": {part: [r[part]["items"] for r in replica_stats]
-                                           for part in stats},
+                        "torch_threads": threads, "replicas": n,
+                        "part_replicas": dict(S.part_replicas)},
+                     "groups": [{"parts": list(names), "copies": len(g.services)}
+                                for names, g in svc.groups],
+                     "info": info, "parts": stats,
+                     # how the workers' items were shared out among each part's copies
+                     "items_per_replica": svc.items_per_replica(),
                      # a restarted process's stats are its own (InferenceService._watch)
                      "restarts": getattr(svc, "restarts", None)},
                     indent=2, default=str) + "\n")

@@ -352,8 +352,24 @@ def test_served_method_rows_equal_the_in_worker_rows(built, tmp_path: Path) -> N
         for a, b in zip(alone.to_dict("records"), rows.to_dict("records"), strict=True):
             assert comparable_row(a) == comparable_row(b), ("replicas", a["episode_id"])
         stats = json.loads((out / "service.json").read_text())
-        assert stats["serve"]["replicas"] == 2 and len(stats["where"].split(",")) == 2
+        assert stats["serve"]["replicas"] == 2 and stats["groups"] == [
+            {"parts": ["text", "image", "dense", "refine"], "copies": 2}]
         assert all(sum(stats["items_per_replica"][k]) == v["items"]
                    for k, v in stats["parts"].items()), stats["items_per_replica"]
+        # serve.part_replicas: the MLLM in one process of its own (one model for every
+        # worker), the encoders and the refinement in two copies: the same rows
+        spec = specs[1][0]
+        split = dataclasses.replace(served, serve=dataclasses.replace(
+            served.serve, replicas=2, part_replicas={"generate": 1}))
+        out = tmp_path / "part_replicas" / spec.name
+        rows = evaluate(split, spec, eps, out, "serve", workers=2)
+        alone = evaluate(P, spec, eps, tmp_path / "worker" / spec.name, "serve", workers=2)
+        for a, b in zip(alone.to_dict("records"), rows.to_dict("records"), strict=True):
+            assert comparable_row(a) == comparable_row(b), ("part_replicas", a["episode_id"])
+        stats = json.loads((out / "service.json").read_text())
+        assert stats["groups"] == [{"parts": ["text", "image", "dense", "refine"], "copies": 2},
+                                   {"parts": ["generate"], "copies": 1}]
+        assert stats["items_per_replica"]["generate"] == [len(eps)]
+        assert stats["where"].count("process") == 2
     finally:
         os.chdir(cwd)

@@ -147,7 +147,9 @@ def test_the_ray_actor_serves_the_same_rows(encoders_cfg: dict, local: dict, one
                                                 ("max_batch", 0, "an integer >= 1"),
                                                 ("gpus", -1, "'auto' or an integer >= 0"),
                                                 ("threads", 0, "null or an integer >= 1"),
-                                                ("replicas", 0, "an integer >= 1")])
+                                                ("replicas", 0, "an integer >= 1"),
+                                                ("part_replicas", {"generate": 0},
+                                                 "a part name mapped to an integer >= 1")])
 def test_a_bad_serve_value_names_its_key(key: str, value: object, expected: str) -> None:
     from robmrag.config import load_params, params_from_dict
     from robmrag.errors import ConfigError
@@ -258,3 +260,60 @@ def test_a_replica_that_cannot_start_stops_the_others() -> None:
     with pytest.raises(ServiceError, match="replica 2"):
         ReplicatedService(make, 3)
     assert len(started) == 2 and all(not s.process.is_alive() for s in started)
+
+
+def _named_pid_parts(only: list | None = None) -> dict:
+    """Parts ``a``, ``b`` and ``c``, each answering with its service process's id, those in
+    ``only`` where it is given (a method's parts factory; module level: pickled)."""
+    return {n: (lambda items: [os.getpid() for _ in items])
+            for n in ("a", "b", "c") if only is None or n in only}
+
+
+def test_part_groups_hold_the_named_parts_apart() -> None:
+    from robmrag.serve.inference import part_groups
+
+    names = ("text", "image", "dense", "refine", "generate")
+    assert part_groups(names, 4, {}) == [(names, 4)]
+    assert part_groups(names, 4, {"generate": 1}) == [(names[:4], 4), (("generate",), 1)]
+    # a part the method does not serve is ignored (a baseline has no generator)
+    assert part_groups(names[:3], 2, {"generate": 1}) == [(names[:3], 2)]
+    assert part_groups(("generate",), 3, {"generate": 2}) == [(("generate",), 2)]
+
+
+def test_grouped_parts_run_in_their_own_processes_and_route_by_part(monkeypatch) -> None:
+    """serve.part_replicas: part ``c`` in one process of its own, ``a`` and ``b`` in two
+    copies; each part's requests go to its group (by process id within the group), and the
+    stats count each part's items where it ran."""
+    from robmrag.serve.inference import (
+        GroupedService,
+        ReplicatedClient,
+        only_parts,
+        part_groups,
+    )
+
+    def make(names: tuple, _: int) -> InferenceService:
+        return InferenceService(only_parts, (_named_pid_parts, names), max_batch=4)
+
+    with GroupedService(make, part_groups(("a", "b", "c"), 2, {"c": 1})) as svc:
+        (ab, shared), (c_names, alone) = svc.groups
+        assert ab == ("a", "b") and c_names == ("c",) and len(alone.services) == 1
+        shared_pids = [s.process.pid for s in shared.services]
+        c_pid = alone.services[0].process.pid
+        assert len({*shared_pids, c_pid}) == 3
+        client = pickle.loads(pickle.dumps(svc.client()))  # what a worker process receives
+        assert sorted(client.info()) == ["a", "b", "c"]
+        for worker_pid in (40, 41, 43):
+            monkeypatch.setattr(ReplicatedClient, "_pid", staticmethod(lambda p=worker_pid: p))
+            assert client.call("a", [0]) == [shared_pids[worker_pid % 2]]
+            assert client.call("c", [0, 0]) == [c_pid] * 2
+        monkeypatch.undo()
+        assert client.call("b", [0]) in ([p] for p in shared_pids)
+        with pytest.raises(ServiceError, match="no part 'generate'"):
+            client.call("generate", [None])
+        stats = svc.stats()
+        assert {k: v["items"] for k, v in stats.items()} == {"a": 3, "b": 1, "c": 6}
+        assert client.stats()["c"]["items"] == 6
+        per = svc.items_per_replica()
+        assert per["c"] == [6] and sorted(per["a"]) == [1, 2] and sum(per["b"]) == 1
+        processes = [s.process for s in svc.services]
+    assert len(processes) == 3 and all(not p.is_alive() for p in processes)
