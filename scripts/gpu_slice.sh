@@ -30,7 +30,8 @@
 #      ALL_REPLICAS=N runs the All stages with serve.replicas N instead of the slice's, and
 #      ALL_REPLICAS=best with the count that bench found fastest, in this call or an earlier
 #      one on the same machine (a serving setting: the rows are the same at any count,
-#      tests/sim/test_kb_build.py, and resume across counts)
+#      tests/sim/test_kb_build.py, and resume across counts); ALL_PART_REPLICAS='{generate: 1}'
+#      holds the MLLM apart (serve.part_replicas)
 #   ab: AB_OLD=DIR (carry DIR): call 2's evaluation once more with another commit's code
 #   allb: after ALL=1's All stages, the All evaluation once more from a cold data folder of its
 #      own (.slice_b: the same assets, KB, test set and trained weights; no rows, no reference
@@ -135,6 +136,9 @@ case $call in
         echo "All stages with serve.replicas=$r" | tee -a "$OUT/slice_call$call.log"
         all_ovr=("serve.replicas=$r")
       fi
+      # ALL_PART_REPLICAS='{generate: 1}': the MLLM apart (serve.part_replicas; rows resume
+      # across splits, as across counts)
+      [ -n "${ALL_PART_REPLICAS:-}" ] && all_ovr+=("serve.part_replicas=$ALL_PART_REPLICAS")
       slice "${ALL_SECONDS:-400}" "${ALL_STAGES:-pretrain,finetune,evaluate_all}" "${TRAIN_OVR[@]}" \
         "${all_ovr[@]}"
     fi
