@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -342,31 +343,29 @@ def test_served_method_rows_equal_the_in_worker_rows(built, tmp_path: Path) -> N
                 assert stats["parts"]["refine"]["items"] >= 1
             if spec.generator == "mllm":
                 assert stats["parts"]["generate"]["items"] == len(eps)
+        def same_rows_as_in_worker(params: Any, spec: MethodSpec, label: str) -> dict:
+            """Evaluate ``spec`` under ``params``, check its rows against the in-worker rows,
+            and return its service.json."""
+            out = tmp_path / label / spec.name
+            rows = evaluate(params, spec, eps, out, "serve", workers=2)
+            alone = evaluate(P, spec, eps, tmp_path / "worker" / spec.name, "serve", workers=2)
+            for a, b in zip(alone.to_dict("records"), rows.to_dict("records"), strict=True):
+                assert comparable_row(a) == comparable_row(b), (label, a["episode_id"])
+            return json.loads((out / "service.json").read_text())
+
         # serve.replicas: two copies of the service, a worker each (by process id), the same
         # rows; the replicas' items add up to the parts'
-        spec = specs[0][0]
         two = dataclasses.replace(served, serve=dataclasses.replace(served.serve, replicas=2))
-        out = tmp_path / "replicas" / spec.name
-        rows = evaluate(two, spec, eps, out, "serve", workers=2)
-        alone = evaluate(P, spec, eps, tmp_path / "worker" / spec.name, "serve", workers=2)
-        for a, b in zip(alone.to_dict("records"), rows.to_dict("records"), strict=True):
-            assert comparable_row(a) == comparable_row(b), ("replicas", a["episode_id"])
-        stats = json.loads((out / "service.json").read_text())
+        stats = same_rows_as_in_worker(two, specs[0][0], "replicas")
         assert stats["serve"]["replicas"] == 2 and stats["groups"] == [
             {"parts": ["text", "image", "dense", "refine"], "copies": 2}]
         assert all(sum(stats["items_per_replica"][k]) == v["items"]
                    for k, v in stats["parts"].items()), stats["items_per_replica"]
         # serve.part_replicas: the MLLM in one process of its own (one model for every
         # worker), the encoders and the refinement in two copies: the same rows
-        spec = specs[1][0]
         split = dataclasses.replace(served, serve=dataclasses.replace(
             served.serve, replicas=2, part_replicas={"generate": 1}))
-        out = tmp_path / "part_replicas" / spec.name
-        rows = evaluate(split, spec, eps, out, "serve", workers=2)
-        alone = evaluate(P, spec, eps, tmp_path / "worker" / spec.name, "serve", workers=2)
-        for a, b in zip(alone.to_dict("records"), rows.to_dict("records"), strict=True):
-            assert comparable_row(a) == comparable_row(b), ("part_replicas", a["episode_id"])
-        stats = json.loads((out / "service.json").read_text())
+        stats = same_rows_as_in_worker(split, specs[1][0], "part_replicas")
         assert stats["groups"] == [{"parts": ["text", "image", "dense", "refine"], "copies": 2},
                                    {"parts": ["generate"], "copies": 1}]
         assert stats["items_per_replica"]["generate"] == [len(eps)]
