@@ -708,20 +708,18 @@ def part_groups(names: Sequence[str], replicas: int, part_replicas: dict[str, in
 
 class RoutedClient:
     """A worker's handle on a :class:`GroupedService`: each part's requests go to the client of
-    the group holding it (a :class:`ReplicatedClient`). Picklable (its clients are)."""
+    the group holding it (a :class:`ReplicatedClient`). ``groups`` pairs each group's part names
+    with its client. Picklable (its clients are)."""
 
-    def __init__(self, routes: dict[str, Any]) -> None:
-        if not routes:
+    def __init__(self, groups: Sequence[tuple[Sequence[str], Any]]) -> None:
+        self.groups = [(tuple(names), c) for names, c in groups]
+        self.routes = {n: c for names, c in self.groups for n in names}
+        if not self.routes:
             raise ValueError("RoutedClient: no parts")
-        self.routes = dict(routes)
 
     def _clients(self) -> list[Any]:
-        """Each group's client once, in the order of the parts."""
-        out: list[Any] = []
-        for c in self.routes.values():
-            if not any(c is o for o in out):
-                out.append(c)
-        return out
+        """Each group's client, in the groups' order."""
+        return [c for _, c in self.groups]
 
     def call(self, part: str, items: Sequence[Any]) -> list[Any]:
         """See :meth:`ServiceClient.call` (the client of the part's group)."""
@@ -782,11 +780,7 @@ class GroupedService:
 
     def client(self) -> RoutedClient:
         """A handle to give workers (picklable)."""
-        routes: dict[str, Any] = {}
-        for names, g in self.groups:
-            c = g.client()
-            routes.update({n: c for n in names})
-        return RoutedClient(routes)
+        return RoutedClient([(names, g.client()) for names, g in self.groups])
 
     def stats(self) -> dict[str, Any]:
         """Per part, over its group's copies (:meth:`ReplicatedService.stats`)."""
@@ -798,7 +792,7 @@ class GroupedService:
         out: dict[str, list[int]] = {}
         for _, g in self.groups:
             per = g.replica_stats()
-            for part in per[0] if per else {}:
+            for part in per[0]:
                 out[part] = [r[part]["items"] for r in per]
         return out
 
