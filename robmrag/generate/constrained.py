@@ -23,7 +23,10 @@ the pattern follows any change of the canonical format.
 Implementation: a character NFA (states with character-set edges and epsilon edges); a token is
 allowed in a state set if all its characters can be consumed from it. The allowed mask depends
 only on the state set, so it is computed once per state set and cached (a template has a few
-hundred), which keeps the per-step cost to a lookup even for a 150k-token vocabulary.
+hundred), which keeps the per-step cost to a lookup even for a 150k-token vocabulary. A row's
+state set is found from its previous step's (kept per generated prefix) and one cached
+transition, so a step costs the same early and late in the answer; the rows' masks are applied in
+one ``masked_fill`` (no boolean indexing, which on a GPU waits for the device row by row).
 """
 
 from __future__ import annotations
@@ -181,17 +184,36 @@ class AnswerFormatLogitsProcessor(LogitsProcessor):
         # the disallowed mask as the scores want it: on their device, at their width
         self._blocked: dict[tuple[frozenset[int], str, int], torch.Tensor] = {}
         self.vocab = len(strs)
+        # (state set, token id) -> state set; a generated prefix -> (state set, ended)
+        self._next: dict[tuple[frozenset[int], int], frozenset[int]] = {}
+        self._prefix: dict[tuple[int, ...], tuple[frozenset[int], bool]] = {}
 
     def state_of(self, ids: Sequence[int]) -> frozenset[int]:
-        """The NFA state set after the generated token ids (empty if they left the pattern)."""
-        states = self.nfa.start
-        for i in ids:
-            if i in self.eos:
-                break
-            states = self.nfa.step(states, self.strings[i] if i < len(self.strings) else "\0")
-            if not states:
-                break
-        return states
+        """The NFA state set after the generated token ids (empty if they left the pattern);
+        tokens after an end token are ignored."""
+        return self._walk(tuple(ids))[0]
+
+    def _walk(self, key: tuple[int, ...]) -> tuple[frozenset[int], bool]:
+        """``(state set, ended)`` after the prefix ``key``, from the longest prefix already
+        walked (during decoding: the previous step's), each new token one cached transition."""
+        n = len(key)
+        while n and key[:n] not in self._prefix:
+            n -= 1
+        states, ended = self._prefix[key[:n]] if n else (self.nfa.start, False)
+        for k in range(n, len(key)):
+            i = key[k]
+            if not ended and states:
+                if i in self.eos:
+                    ended = True
+                else:
+                    nxt = self._next.get((states, i))
+                    if nxt is None:
+                        nxt = self.nfa.step(states, self.strings[i] if i < len(self.strings)
+                                            else "\0")
+                        self._next[(states, i)] = nxt
+                    states = nxt
+            self._prefix[key[:k + 1]] = (states, ended)
+        return states, ended
 
     def allowed(self, states: frozenset[int]) -> torch.Tensor:
         """Boolean mask over the vocabulary of the tokens allowed in ``states`` (cached)."""
@@ -213,10 +235,11 @@ class AnswerFormatLogitsProcessor(LogitsProcessor):
                  ) -> torch.FloatTensor:
         """Set the scores of disallowed tokens to ``-inf`` row by row."""
         gen = input_ids[:, self.prompt_length:].tolist()
-        out = scores.clone()
-        for r, ids in enumerate(gen):
-            out[r, self.blocked(self.state_of(ids), scores.device, out.shape[1])] = float("-inf")
-        return out
+        if not gen or not gen[0] or len(self._prefix) > 100_000:
+            self._prefix = {}  # a new batch's first step (or a bound on what is kept)
+        width = scores.shape[1]
+        rows = [self.blocked(self.state_of(ids), scores.device, width) for ids in gen]
+        return scores.masked_fill(torch.stack(rows), float("-inf"))
 
     def blocked(self, states: frozenset[int], device: torch.device, width: int) -> torch.Tensor:
         """The negation of :meth:`allowed` at ``width`` columns on ``device`` (cached, so that a

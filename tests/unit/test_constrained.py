@@ -107,6 +107,49 @@ def test_processor_masks_all_but_pattern_continuations() -> None:
     assert not torch.isfinite(wide[:, len(tok):]).any()
 
 
+def _reference_states(nfa: AnswerAutomaton, tok: _CharTokenizer, ids: list[int],
+                      eos: int) -> frozenset[int]:
+    """The state set by walking the whole text from the start (up to the first end token)."""
+    cut = ids[:ids.index(eos)] if eos in ids else ids
+    return nfa.step(nfa.start, "".join(tok.vocab[i] for i in cut))
+
+
+def test_processor_states_follow_decoding_step_by_step() -> None:
+    """The processor's per-prefix states (one cached transition a step) equal a walk of the whole
+    text from the start, while rows grow a token a step as in decoding, after an end token, on
+    a prefix it has not seen (the longest walked one is extended), and after a new batch's first
+    step forgets what it kept; its scores are the blocked masks' in one fill."""
+    tok = _CharTokenizer()
+    eos = tok.vocab.index("<e>")
+    nfa = AnswerAutomaton()
+    proc = AnswerFormatLogitsProcessor(tok, prompt_length=1, eos_token_ids=[eos])
+    rng = np.random.default_rng(0)
+    full = format_answer(PoseAction((10.0, 20.0), (0, 0, 1), (1, 0, 0)), 100, 100)
+    good = [tok.vocab.index(c) for c in full]
+    # rows: the canonical answer, one that leaves the pattern midway, one ended early then padded
+    rows = [good + [eos, eos], good[:30] + [tok.vocab.index("x")] + good[31:] + [eos],
+            good[:12] + [eos] + good[12:]]
+    width = max(len(r) for r in rows)
+    rows = [r + [eos] * (width - len(r)) for r in rows]
+    for step in range(width + 1):
+        batch = torch.tensor([[0] + r[:step] for r in rows])
+        scores = torch.from_numpy(rng.normal(size=(len(rows), len(tok)))).float()
+        out = proc(batch, scores)
+        for j, r in enumerate(rows):
+            want = _reference_states(nfa, tok, r[:step], eos)
+            assert proc.state_of(r[:step]) == want
+            blocked = proc.blocked(want, scores.device, len(tok))
+            expect = scores[j].clone()
+            expect[blocked] = float("-inf")
+            assert torch.equal(out[j], expect)
+    # a prefix never walked step by step, and one after the cache was forgotten
+    for _ in range(20):
+        ids = rng.choice(len(tok), size=int(rng.integers(0, 40))).tolist()
+        assert proc.state_of(ids) == _reference_states(nfa, tok, ids, eos)
+    proc(torch.tensor([[0]]), torch.zeros(1, len(tok)))  # a new batch's first step
+    assert proc.state_of(good[:50]) == _reference_states(nfa, tok, good[:50], eos)
+
+
 def test_constrained_random_model_always_writes_the_format(tmp_path: Path) -> None:
     """A random (untrained) embedded model under answer_format decoding: every answer matches
     the template; unconstrained, the same model writes no parseable answer."""
