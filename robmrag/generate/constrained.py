@@ -233,7 +233,8 @@ class AnswerFormatLogitsProcessor(LogitsProcessor):
 
     def __call__(self, input_ids: torch.LongTensor, scores: torch.FloatTensor
                  ) -> torch.FloatTensor:
-        """Set the scores of disallowed tokens to ``-inf`` row by row."""
+        """Set the scores of the tokens each row's state disallows to ``-inf`` (one fill for
+        the batch)."""
         gen = input_ids[:, self.prompt_length:].tolist()
         if not gen or not gen[0] or len(self._prefix) > 100_000:
             self._prefix = {}  # a new batch's first step (or a bound on what is kept)
