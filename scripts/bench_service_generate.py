@@ -7,7 +7,12 @@ to one copy (by process id), so a copy batches only its share of the workers, an
 share the GPU. This times ``--workers`` processes that each ask for ``--requests`` answers, one
 after another (synthetic inputs, as ``bench_generate_batch.py``), through each ``--replicas``
 count of copies holding the generate part alone, and writes the answers/s, the batch sizes the
-part reached and the items each copy served::
+part reached and the items each copy served. The workers start together (a barrier, after every
+process has spawned and every copy has answered one warm-up request, which the statistics leave
+out); the rate is the answers over the window from the first worker's start to the last one's
+end, and each batch size's median call time sits beside the in-process figure of
+``bench_generate_batch.py`` at that size. The JSON is rewritten after each replica count, so a
+run stopped midway keeps the counts it finished::
 
     python scripts/bench_service_generate.py OUT.json --untrained-size m \\
         --params profiles/paper.yaml --workers 16 --requests 8 --replicas 1 2 4 --device cuda
@@ -26,6 +31,7 @@ import json
 import multiprocessing as mp
 import os
 import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -53,21 +59,54 @@ def generate_parts(checkpoint: str, adapter: str | None, params: str, device: st
     return {"generate": Part(gen.generate_batch, f"MLLM {checkpoint}", str(gen.device))}
 
 
-def _ask(args: tuple) -> float:
-    """One worker: ``n`` answers, one request at a time; its wall time."""
+_START: Any = None  # the workers' start barrier (a pool initializer sets it)
+
+
+def _init_worker(barrier: Any) -> None:
+    global _START
+    _START = barrier
+
+
+def _ask(args: tuple) -> tuple[float, float]:
+    """One worker: ``n`` answers, one request at a time, begun once every worker is ready (the
+    barrier holds each worker to one task); its start and end (wall clock, comparable across
+    processes)."""
     client, n, side, seed = args
     inputs = synthetic_inputs(n, side, seed)
-    t0 = time.perf_counter()
+    _START.wait()
+    t0 = time.time()
     for inp in inputs:
         client.call("generate", [inp])
-    return time.perf_counter() - t0
+    return t0, time.time()
+
+
+def served_samples(clients: list[Any], skip: list[int]) -> dict[str, Any]:
+    """The generate part's batches over every copy, each copy's first ``skip[i]`` (the warm-up)
+    left out."""
+    merged: dict[str, Any] = {"sizes": [], "call_s": [], "wait_s": []}
+    for c, k in zip(clients, skip, strict=True):
+        smp = c.samples()["generate"]
+        merged["sizes"] += smp["sizes"][k:]
+        merged["call_s"] += smp["call_s"][k:]
+        merged["wait_s"] += smp["wait_s"][k:]  # one wait per item; a warm-up batch holds one
+        merged["max_batch"], merged["max_wait_s"] = smp["max_batch"], smp["max_wait_s"]
+    return merged
+
+
+def call_ms_by_batch_size(sizes: list[int], call_s: list[float]) -> dict[str, float]:
+    """Each batch size's median call time (ms): ``{"1": 750.2, "3": 812.0}``."""
+    by: dict[int, list[float]] = {}
+    for n, t in zip(sizes, call_s, strict=True):
+        by.setdefault(n, []).append(t)
+    return {str(n): round(1e3 * statistics.median(ts), 3) for n, ts in sorted(by.items())}
 
 
 def bench(checkpoint: str, adapter: str | None, params: Path, device: str, workers: int,
-          requests: int, replicas: list[int], max_batch: int, max_wait_ms: float
-          ) -> dict[str, Any]:
-    """One run per replica count (module docstring)."""
+          requests: int, replicas: list[int], max_batch: int, max_wait_ms: float,
+          done: Any = None) -> dict[str, Any]:
+    """One run per replica count (module docstring); ``done(runs)`` after each."""
     from robmrag.config import load_params
+    from robmrag.serve.batching import batch_stats
     from robmrag.serve.inference import InferenceService, ReplicatedService
 
     _, P = load_params(params)
@@ -89,16 +128,28 @@ def bench(checkpoint: str, adapter: str | None, params: Path, device: str, worke
                 warm.call("generate", synthetic_inputs(1, side, 99))
                 warm.close()
             client = svc.client()
-            with ctx.Pool(workers) as pool:
-                walls = pool.map(_ask, [(client, requests, side, s) for s in range(workers)])
-            stats = svc.stats()["generate"]
-            runs[str(n)] = {
-                "replicas": n, "torch_threads": threads, "wall_s_max": round(max(walls), 3),
-                "answers_per_s": round(workers * requests / max(walls), 2),
-                "generate": stats,
-                "items_per_replica": [r["generate"]["items"] for r in svc.replica_stats()]}
+            skip = [len(c.samples()["generate"]["sizes"]) for c in client.clients]
+            with ctx.Pool(workers, initializer=_init_worker,
+                          initargs=(ctx.Barrier(workers),)) as pool:
+                spans = pool.map(_ask, [(client, requests, side, s) for s in range(workers)],
+                                 chunksize=1)
+            smp = served_samples(client.clients, skip)
+            per_copy = [sum(served_samples([c], [k])["sizes"])
+                        for c, k in zip(client.clients, skip, strict=True)]
+            client.close()
+        window = max(e for _, e in spans) - min(s for s, _ in spans)
+        stats = batch_stats("generate", **smp)
+        runs[str(n)] = {
+            "replicas": n, "torch_threads": threads, "window_s": round(window, 3),
+            "wall_s_max": round(max(e - s for s, e in spans), 3),
+            "answers_per_s": round(workers * requests / window, 2),
+            "generate": stats,
+            "call_ms_median_by_batch_size": call_ms_by_batch_size(smp["sizes"], smp["call_s"]),
+            "items_per_replica": per_copy}
         print(f"replicas {n}: {runs[str(n)]['answers_per_s']} answers/s, mean batch "
               f"{stats['items'] / max(stats['batches'], 1):.2f}", flush=True)
+        if done is not None:
+            done(runs)
     return runs
 
 
@@ -115,22 +166,25 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     import torch
 
+    head = {"what": f"{args.workers} workers x {args.requests} answers, one request at a time, "
+                    "through each count of service copies holding the generate part alone "
+                    "(module docstring)",
+            "checkpoint": checkpoint_label(args),
+            "adapter": args.adapter, "params": str(args.params), "device": args.device,
+            "workers": args.workers, "requests_per_worker": args.requests,
+            "max_batch": args.max_batch, "max_wait_ms": args.max_wait_ms,
+            "machine": platform.machine(), "cpu_count": os.cpu_count(),
+            "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+            "torch": torch.__version__}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+
+    def write(runs: dict[str, Any]) -> None:
+        args.out.write_text(json.dumps({**head, "replicas": runs}, indent=2) + "\n")
+
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint = model_checkpoint(args, Path(tmp), "bench_service_generate")
-        runs = bench(checkpoint, args.adapter, args.params, args.device, args.workers,
-                     args.requests, args.replicas, args.max_batch, args.max_wait_ms)
-    out = {"what": f"{args.workers} workers x {args.requests} answers, one request at a time, "
-                   "through each count of service copies holding the generate part alone "
-                   "(module docstring)",
-           "checkpoint": checkpoint_label(args),
-           "adapter": args.adapter, "params": str(args.params), "device": args.device,
-           "workers": args.workers, "requests_per_worker": args.requests,
-           "max_batch": args.max_batch, "max_wait_ms": args.max_wait_ms,
-           "machine": platform.machine(), "cpu_count": os.cpu_count(),
-           "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
-           "torch": torch.__version__, "replicas": runs}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+        bench(checkpoint, args.adapter, args.params, args.device, args.workers, args.requests,
+              args.replicas, args.max_batch, args.max_wait_ms, done=write)
 
 
 if __name__ == "__main__":
