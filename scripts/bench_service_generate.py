@@ -73,7 +73,7 @@ def _ask(args: tuple) -> tuple[float, float]:
     processes)."""
     client, n, side, seed = args
     inputs = synthetic_inputs(n, side, seed)
-    _START.wait()
+    _START.wait(timeout=600)  # a worker that died before it raises BrokenBarrierError
     t0 = time.time()
     for inp in inputs:
         client.call("generate", [inp])
@@ -167,8 +167,8 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     head = {"what": f"{args.workers} workers x {args.requests} answers, one request at a time, "
-                    "through each count of service copies holding the generate part alone "
-                    "(module docstring)",
+                    "begun together, through each count of service copies holding the generate "
+                    "part alone (module docstring)",
             "checkpoint": checkpoint_label(args),
             "adapter": args.adapter, "params": str(args.params), "device": args.device,
             "workers": args.workers, "requests_per_worker": args.requests,
