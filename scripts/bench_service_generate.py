@@ -11,8 +11,11 @@ part reached and the items each copy served. The workers start together (a barri
 process has spawned and every copy has answered one warm-up request, which the statistics leave
 out); the rate is the answers over the window from the first worker's start to the last one's
 end, and each batch size's median call time sits beside the in-process figure of
-``bench_generate_batch.py`` at that size. The JSON is rewritten after each replica count, so a
-run stopped midway keeps the counts it finished::
+``bench_generate_batch.py`` at that size; ``--inprocess-repeats R`` then times, in this process
+and on the same device, the same part's call at each batch size the copies reached (a warm-up,
+then the median of ``R``), so that one run sets served and in-process calls side by side. The
+JSON is rewritten after each replica count, so a run stopped midway keeps the counts it
+finished::
 
     python scripts/bench_service_generate.py OUT.json --untrained-size m \\
         --params profiles/paper.yaml --workers 16 --requests 8 --replicas 1 2 4 --device cuda
@@ -101,6 +104,31 @@ def call_ms_by_batch_size(sizes: list[int], call_s: list[float]) -> dict[str, fl
     return {str(n): round(1e3 * statistics.median(ts), 3) for n, ts in sorted(by.items())}
 
 
+def inprocess_call_ms(checkpoint: str, adapter: str | None, params: Path, device: str,
+                      sizes: list[int], repeats: int, threads: int) -> dict[str, Any]:
+    """The generate part of :func:`generate_parts`, built in this process, called on ``size``
+    synthetic inputs for each of ``sizes``: a warm-up, then the median of ``repeats`` calls (ms)."""
+    import torch
+
+    from robmrag.config import load_params
+
+    torch.set_num_threads(threads)
+    _, P = load_params(params)
+    side = int(P.pretrain.image_side)
+    part = generate_parts(checkpoint, adapter, str(params), device)["generate"]
+    by_size: dict[str, float] = {}
+    for n in sorted(set(sizes)):
+        inputs = synthetic_inputs(n, side, 7)
+        part(inputs)  # warm-up at this size
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            part(inputs)
+            times.append(time.perf_counter() - t0)
+        by_size[str(n)] = round(1e3 * statistics.median(times), 3)
+    return {"torch_threads": threads, "repeats": repeats, "call_ms_median_by_batch_size": by_size}
+
+
 def bench(checkpoint: str, adapter: str | None, params: Path, device: str, workers: int,
           requests: int, replicas: list[int], max_batch: int, max_wait_ms: float,
           done: Any = None) -> dict[str, Any]:
@@ -163,6 +191,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--replicas", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--max-batch", type=int, default=16, help="serve.max_batch")
     ap.add_argument("--max-wait-ms", type=float, default=5.0, help="serve.max_wait_ms")
+    ap.add_argument("--inprocess-repeats", type=int, default=0,
+                    help="time the part in this process at the batch sizes reached (0: not)")
     args = ap.parse_args(argv)
     import torch
 
@@ -178,13 +208,20 @@ def main(argv: list[str] | None = None) -> None:
             "torch": torch.__version__}
     args.out.parent.mkdir(parents=True, exist_ok=True)
 
-    def write(runs: dict[str, Any]) -> None:
-        args.out.write_text(json.dumps({**head, "replicas": runs}, indent=2) + "\n")
+    def write(runs: dict[str, Any], **more: Any) -> None:
+        args.out.write_text(json.dumps({**head, "replicas": runs, **more}, indent=2) + "\n")
 
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint = model_checkpoint(args, Path(tmp), "bench_service_generate")
-        bench(checkpoint, args.adapter, args.params, args.device, args.workers, args.requests,
-              args.replicas, args.max_batch, args.max_wait_ms, done=write)
+        runs = bench(checkpoint, args.adapter, args.params, args.device, args.workers,
+                     args.requests, args.replicas, args.max_batch, args.max_wait_ms, done=write)
+        if args.inprocess_repeats > 0:
+            sizes = [int(k) for r in runs.values() for k in r["call_ms_median_by_batch_size"]]
+            inproc = inprocess_call_ms(checkpoint, args.adapter, args.params, args.device, sizes,
+                                       args.inprocess_repeats, os.cpu_count() or 1)
+            print(f"in process: {inproc['call_ms_median_by_batch_size']} ms by batch size",
+                  flush=True)
+            write(runs, inprocess=inproc)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,8 @@
 #      and 7B sizes (scripts/lora_scale.py) and, with SCALING_N > 0,
 #      `robmrag bench scaling` on 1..16 workers. With ALL=1 GEN_BENCH=1, before the All stages,
 #      scripts/bench_service_generate.py times the served generation of an untrained model of
-#      the profile's size for 16 workers at 1, 2 and 4 service copies (about 2 minutes);
+#      the profile's size for 16 workers at 1, 2 and 4 service copies, then the same part in
+#      process at each batch size they reached (about 2.5 minutes);
 #      ALL_REPLICAS=N runs the All stages with serve.replicas N instead of the slice's, and
 #      ALL_REPLICAS=best with the count that bench found fastest, in this call or an earlier
 #      one on the same machine (a serving setting: the rows are the same at any count,
@@ -91,9 +92,10 @@ TRAIN_OVR=("base.train_seeds=[0]" "pretrain.steps=${ALL_STEPS:-300}"
 gsplat_compile() { (python3 -c "from robmrag.refine.render import compare_backends as c; \
   print(c(2000, 64, 64))" > "$OUT/gsplat_compile.log" 2>&1 &); }
 # its JSON stays in .slice/ too, for a later call's ALL_REPLICAS=best (each call empties $OUT)
-gen_bench() { timeout "${GEN_BENCH_SECONDS:-150}" python3 scripts/bench_service_generate.py \
+gen_bench() { timeout "${GEN_BENCH_SECONDS:-180}" python3 scripts/bench_service_generate.py \
   .slice/bench_service_generate_gpu.json --untrained-size m --params profiles/paper.yaml \
-  --device cuda --workers 16 --requests "${GEN_BENCH_REQUESTS:-6}" --replicas 1 2 4 2>&1 \
+  --device cuda --workers 16 --requests "${GEN_BENCH_REQUESTS:-6}" --replicas 1 2 4 \
+  --inprocess-repeats 3 2>&1 \
   | tee "$OUT/bench_service_generate.log"; cp .slice/bench_service_generate_gpu.json "$OUT/" 2>/dev/null; }
 # the replica count of that bench's highest answers/s (the slice's own where it did not finish)
 best_replicas() { python3 -c "import json, sys; r = json.load(open(sys.argv[1]))['replicas']; \

@@ -17,7 +17,8 @@ def test_every_replica_count_serves_every_answer_once(tmp_path: Path) -> None:
     # a subprocess: the service and the pool spawn processes that import the script as __main__
     p = subprocess.run([sys.executable, "scripts/bench_service_generate.py", str(out),
                         "--untrained-size", "xs", "--params", "profiles/tiny.yaml",
-                        "--workers", "2", "--requests", "2", "--replicas", "1", "2"],
+                        "--workers", "2", "--requests", "2", "--replicas", "1", "2",
+                        "--inprocess-repeats", "1"],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads(out.read_text())
@@ -33,6 +34,11 @@ def test_every_replica_count_serves_every_answer_once(tmp_path: Path) -> None:
         by_size = run["call_ms_median_by_batch_size"]
         assert set(by_size) <= {"1", "2"} and all(ms > 0 for ms in by_size.values())
         assert 0 < run["wall_s_max"] <= run["window_s"]
+    # the same part in process, at every batch size a copy reached
+    reached = {k for run in res["replicas"].values() for k in run["call_ms_median_by_batch_size"]}
+    inproc = res["inprocess"]
+    assert set(inproc["call_ms_median_by_batch_size"]) == reached and inproc["repeats"] == 1
+    assert all(ms > 0 for ms in inproc["call_ms_median_by_batch_size"].values())
 
 
 def test_call_times_by_batch_size_are_medians_per_size() -> None:
