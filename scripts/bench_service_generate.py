@@ -83,17 +83,19 @@ def _ask(args: tuple) -> tuple[float, float]:
     return t0, time.time()
 
 
-def served_samples(clients: list[Any], skip: list[int]) -> dict[str, Any]:
-    """The generate part's batches over every copy, each copy's first ``skip[i]`` (the warm-up)
-    left out."""
+def served_samples(clients: list[Any], skip: list[int]) -> tuple[dict[str, Any], list[int]]:
+    """The generate part's batches over every copy, each copy's first ``skip[i]`` (the warm-up,
+    one item each) left out, and the items each copy served besides; one ``samples()`` call a
+    copy."""
     merged: dict[str, Any] = {"sizes": [], "call_s": [], "wait_s": []}
+    items: list[int] = []
     for c, k in zip(clients, skip, strict=True):
         smp = c.samples()["generate"]
-        merged["sizes"] += smp["sizes"][k:]
-        merged["call_s"] += smp["call_s"][k:]
-        merged["wait_s"] += smp["wait_s"][k:]  # one wait per item; a warm-up batch holds one
+        for key in ("sizes", "call_s", "wait_s"):  # wait_s has one entry per item
+            merged[key] += smp[key][k:]
         merged["max_batch"], merged["max_wait_s"] = smp["max_batch"], smp["max_wait_s"]
-    return merged
+        items.append(sum(smp["sizes"][k:]))
+    return merged, items
 
 
 def call_ms_by_batch_size(sizes: list[int], call_s: list[float]) -> dict[str, float]:
@@ -161,9 +163,7 @@ def bench(checkpoint: str, adapter: str | None, params: Path, device: str, worke
                           initargs=(ctx.Barrier(workers),)) as pool:
                 spans = pool.map(_ask, [(client, requests, side, s) for s in range(workers)],
                                  chunksize=1)
-            smp = served_samples(client.clients, skip)
-            per_copy = [sum(served_samples([c], [k])["sizes"])
-                        for c, k in zip(client.clients, skip, strict=True)]
+            smp, per_copy = served_samples(client.clients, skip)
             client.close()
         window = max(e for _, e in spans) - min(s for s, _ in spans)
         stats = batch_stats("generate", **smp)

@@ -57,9 +57,10 @@ def test_served_samples_leave_out_each_copys_warm_up() -> None:
             return self.smp
 
     a, b = Copy([1, 2, 3], [9.0, 0.2, 0.3]), Copy([1, 4], [8.0, 0.4])
-    got = bench.served_samples([a, b], [1, 1])
+    got, items = bench.served_samples([a, b], [1, 1])
     assert got["sizes"] == [2, 3, 4] and got["call_s"] == [0.2, 0.3, 0.4]
     assert len(got["wait_s"]) == 9 and got["max_batch"] == 16
+    assert items == [5, 4]
 
 
 def test_an_adapter_is_refused_on_an_untrained_model(tmp_path: Path) -> None:
