@@ -80,9 +80,11 @@ class KBConfig:
         browser_per_source: Records per source shown in the KB browser figure.
         twin_threshold: The kb stage fails when a test instance has a KB instance of its category
             closer than this by shape-parameter distance (:mod:`robmrag.assets.similarity`: the
-            mean over parameters of their normalised difference; 0.1 means every parameter
-            within a tenth of its range on average and the same structure): a near-twin, not
-            only a byte-identical one.
+            mean over named parameters of their normalised difference; 0.1 means they differ by
+            a tenth of their range on average): a near-twin, not only a byte-identical one. A
+            discrete parameter that differs counts 1, so an instance under 0.1 can still differ in
+            one discrete value (a handle kind, a layout) when its category names more than ten
+            parameters.
         dir: The KB's folder: the kb stage writes it, every evaluation reads it (``null``:
             ``<data_dir>/kb``). A KB built once can serve runs of other asset libraries.
     """

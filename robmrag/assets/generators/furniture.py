@@ -189,6 +189,7 @@ def storage_furniture(rng: np.random.Generator, family: str) -> ObjectModel:
 @register_generator("Table", ("drawer_row", "pedestal_drawers", "pedestal_door", "two_pedestals"))
 def table(rng: np.random.Generator, family: str) -> ObjectModel:
     layout = family
+    drawer_row = layout == "drawer_row"  # drawers in an apron under the top, else in pedestals
     W, D, H = u(rng, 1.0, 1.5), u(rng, 0.55, 0.8), u(rng, 0.65, 0.8)
     tt = u(rng, 0.03, 0.05)
     ov = u(rng, 0.02, 0.05)
@@ -211,7 +212,7 @@ def table(rng: np.random.Generator, family: str) -> ObjectModel:
         cells.append((yc - pw / 2 + t, yc + pw / 2 - t, z_lo + t, z_hi - t, rows, lab, (yc - pw / 2 + GAP, yc + pw / 2 - GAP)))
 
     leg_pos = []
-    if layout == "drawer_row":
+    if drawer_row:
         hd = u(rng, 0.12, 0.18)
         n = int(rng.integers(1, 4))
         z_lo = H - tt - hd
@@ -252,9 +253,9 @@ def table(rng: np.random.Generator, family: str) -> ObjectModel:
     a.robot.link(body).add(*dividers)
     # where the drawers sit, which only the family draws: under the top (an apron row's height) or
     # in pedestals (their number and width)
-    placement = {"apron_height": hd} if layout == "drawer_row" else {"pedestal_width": pw}
+    placement = {"apron_height": hd} if drawer_row else {"pedestal_width": pw}
     return a.build({"family": family, "width": W, "depth": D, "height": H, "handle": handle, "parts": [p.semantic for p in a.parts],
-                    "pedestals": 0 if layout == "drawer_row" else len(sides), **placement})
+                    "pedestals": 0 if drawer_row else len(sides), **placement})
 
 
 @register_generator("Safe", ("cube_knob", "tall_bar", "wide_bar"))
