@@ -163,6 +163,21 @@ def _exit_label(code: int | None) -> str:
     return f"exit {code}"
 
 
+#: Seconds to wait for a killed or dead worker process to be reaped.
+REAP_S = 2.0
+
+
+def reaped_exitcode(p: Any, timeout: float = REAP_S) -> int | None:
+    """The exit code of process ``p`` once it is reaped (``None`` if it is still not after
+    ``timeout`` seconds). Another thread may be joining the same process: its ``waitpid`` can
+    win the race, and ``p.exitcode`` then reads ``None`` until that thread stores the code."""
+    p.join(timeout)
+    deadline = time.monotonic() + timeout
+    while p.exitcode is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return p.exitcode
+
+
 class _RayWorker:
     """The body of one Ray actor: the worker initialiser once, then tasks."""
 
@@ -290,15 +305,25 @@ class WorkerPool(Generic[T, R]):
 
     def _kill_workers(self) -> dict[int, int | None]:
         """Kill every worker process of the executor; the exit codes of those that had died on
-        their own, by pid (``None`` for those still alive; a process the executor terminated
-        itself after a death, with SIGTERM, counts as alive)."""
-        codes: dict[int, int | None] = {}
+        their own, by pid (``None`` for the others: those this kill ended, and those the
+        executor terminated itself after a death, with SIGTERM).
+
+        A dead worker's code is read once the process is reaped, not at the first look: the
+        executor's own thread reaps its processes as it breaks, and a look that falls between
+        its ``waitpid`` and its storing of the code reads ``None`` (the CI run of 2026-12-24
+        gave up a task as ``worker unknown`` so, where the worker had exited with 139).
+        """
         procs = {**self._procs, **(getattr(self._pool, "_processes", None) or {})}
+        killed: set[int] = set()
         for p in procs.values():
-            code = p.exitcode
-            codes[p.pid] = None if code in (None, -signal.SIGTERM) else code
-            if p.is_alive():
+            if p.exitcode is None:  # alive, or being reaped by the executor this instant
                 p.kill()
+                killed.add(p.pid)
+        codes: dict[int, int | None] = {}
+        for p in procs.values():
+            code = reaped_exitcode(p)
+            ours = code in (None, -signal.SIGTERM) or (p.pid in killed and code == -signal.SIGKILL)
+            codes[p.pid] = None if ours else code
         self._procs = {}
         return codes
 

@@ -99,3 +99,43 @@ def test_a_task_that_always_hangs_becomes_a_timeout_row(backend, tmp_path) -> No
     assert bad["failure"] == "timeout" and bad["attempts"] == 2, bad
     assert got == {i: i * i for i in range(N_TASKS) if i != FAULTY}
     assert faults.timeouts == 1
+
+
+class _RacedProcess:
+    """A worker process as the pool sees it while the executor's own thread reaps it: its exit
+    code reads ``None`` for the first ``hidden`` looks, as after losing the ``waitpid`` race."""
+
+    def __init__(self, pid: int, code: int, hidden: int) -> None:
+        self.pid, self.code, self.hidden = pid, code, hidden
+        self.kills = 0
+
+    @property
+    def exitcode(self) -> int | None:
+        if self.hidden > 0:
+            self.hidden -= 1
+            return None
+        return self.code
+
+    def kill(self) -> None:
+        self.kills += 1
+
+    def join(self, timeout: float | None = None) -> None:
+        pass
+
+
+@pytest.mark.parametrize("hidden", [0, 1, 3])
+def test_a_dead_workers_exit_code_survives_the_reaping_race(hidden) -> None:
+    dead = _RacedProcess(11, 139, hidden)
+    terminated = _RacedProcess(12, -signal.SIGTERM, 0)  # the executor ended it after the death
+    pool = WorkerPool(_faulty, 2)
+    pool._procs = {1: dead, 2: terminated}
+    codes = pool._kill_workers()
+    assert codes == {11: 139, 12: None}
+    assert terminated.kills == 0 and pool._procs == {}
+
+
+def test_a_worker_this_kill_ended_is_not_counted_as_dead_on_its_own() -> None:
+    alive = _RacedProcess(21, -signal.SIGKILL, 1)  # alive at the first look, then killed by us
+    pool = WorkerPool(_faulty, 2)
+    pool._procs = {1: alive}
+    assert pool._kill_workers() == {21: None} and alive.kills == 1
