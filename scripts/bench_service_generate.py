@@ -11,11 +11,11 @@ part reached and the items each copy served. The workers start together (a barri
 process has spawned and every copy has answered one warm-up request, which the statistics leave
 out); the rate is the answers over the window from the first worker's start to the last one's
 end, and each batch size's median call time sits beside the in-process figure of
-``bench_generate_batch.py`` at that size; ``--inprocess-repeats R`` then times, in this process
-and on the same device, the same part's call at each batch size the copies reached (a warm-up,
-then the median of ``R``), so that one run sets served and in-process calls side by side. The
-JSON is rewritten after each replica count, so a run stopped midway keeps the counts it
-finished::
+``bench_generate_batch.py`` at that size; with ``--inprocess-repeats R``, after each replica
+count, this process times on the same device the same part's call at each batch size the copies
+reached that it has not timed yet (a warm-up, then the median of ``R``), so that one run sets
+served and in-process calls side by side. The JSON is rewritten after each replica count, so a
+run stopped midway keeps the counts it finished and their in-process figures::
 
     python scripts/bench_service_generate.py OUT.json --untrained-size m \\
         --params profiles/paper.yaml --workers 16 --requests 8 --replicas 1 2 4 --device cuda
@@ -106,29 +106,41 @@ def call_ms_by_batch_size(sizes: list[int], call_s: list[float]) -> dict[str, fl
     return {str(n): round(1e3 * statistics.median(ts), 3) for n, ts in sorted(by.items())}
 
 
-def inprocess_call_ms(checkpoint: str, adapter: str | None, params: Path, device: str,
-                      sizes: list[int], repeats: int, threads: int) -> dict[str, Any]:
-    """The generate part of :func:`generate_parts`, built in this process, called on ``size``
-    synthetic inputs for each of ``sizes``: a warm-up, then the median of ``repeats`` calls (ms)."""
-    import torch
+class InprocessTimer:
+    """The generate part of :func:`generate_parts`, built once in this process (on the first
+    :meth:`time`), timed on synthetic inputs at each batch size: a warm-up, then the median of
+    ``repeats`` calls (ms). A size timed once is not timed again."""
 
-    from robmrag.config import load_params
+    def __init__(self, checkpoint: str, adapter: str | None, params: Path, device: str,
+                 repeats: int, threads: int) -> None:
+        self.args = (checkpoint, adapter, str(params), device)
+        self.params, self.repeats, self.threads = params, repeats, threads
+        self.part: Any = None
+        self.by_size: dict[str, float] = {}
 
-    torch.set_num_threads(threads)
-    _, P = load_params(params)
-    side = int(P.pretrain.image_side)
-    part = generate_parts(checkpoint, adapter, str(params), device)["generate"]
-    by_size: dict[str, float] = {}
-    for n in sorted(set(sizes)):
-        inputs = synthetic_inputs(n, side, 7)
-        part(inputs)  # warm-up at this size
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            part(inputs)
-            times.append(time.perf_counter() - t0)
-        by_size[str(n)] = round(1e3 * statistics.median(times), 3)
-    return {"torch_threads": threads, "repeats": repeats, "call_ms_median_by_batch_size": by_size}
+    def time(self, sizes: list[int]) -> dict[str, Any]:
+        """Time each of ``sizes`` not yet timed; every figure so far, as the JSON's
+        ``inprocess``."""
+        import torch
+
+        from robmrag.config import load_params
+
+        torch.set_num_threads(self.threads)
+        side = int(load_params(self.params)[1].pretrain.image_side)
+        for n in sorted(set(sizes) - {int(k) for k in self.by_size}):
+            if self.part is None:
+                self.part = generate_parts(*self.args)["generate"]
+            inputs = synthetic_inputs(n, side, 7)
+            self.part(inputs)  # warm-up at this size
+            times = []
+            for _ in range(self.repeats):
+                t0 = time.perf_counter()
+                self.part(inputs)
+                times.append(time.perf_counter() - t0)
+            self.by_size[str(n)] = round(1e3 * statistics.median(times), 3)
+        return {"torch_threads": self.threads, "repeats": self.repeats,
+                "call_ms_median_by_batch_size": dict(sorted(self.by_size.items(),
+                                                            key=lambda kv: int(kv[0])))}
 
 
 def bench(checkpoint: str, adapter: str | None, params: Path, device: str, workers: int,
@@ -208,21 +220,24 @@ def main(argv: list[str] | None = None) -> None:
             "torch": torch.__version__}
     args.out.parent.mkdir(parents=True, exist_ok=True)
 
-    def write(runs: dict[str, Any], **more: Any) -> None:
-        args.out.write_text(json.dumps({**head, "replicas": runs, **more}, indent=2) + "\n")
-
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint = model_checkpoint(args, Path(tmp), "bench_service_generate")
-        runs = bench(checkpoint, args.adapter, args.params, args.device, args.workers,
-                     args.requests, args.replicas, args.max_batch, args.max_wait_ms, done=write)
-        if args.inprocess_repeats > 0:
-            sizes = [int(k) for r in runs.values() for k in r["call_ms_median_by_batch_size"]]
-            inproc = inprocess_call_ms(checkpoint, args.adapter, args.params, args.device, sizes,
-                                       args.inprocess_repeats, os.cpu_count() or 1)
-            print(f"in process: {inproc['call_ms_median_by_batch_size']} ms by batch size",
-                  flush=True)
-            write(runs, inprocess=inproc)
+        timer = InprocessTimer(checkpoint, args.adapter, args.params, args.device,
+                               args.inprocess_repeats, os.cpu_count() or 1)
 
+        def write(runs: dict[str, Any]) -> None:
+            """The JSON so far; with ``--inprocess-repeats``, the in-process figures of the
+            batch sizes reached so far first (a run stopped during a later count keeps them)."""
+            more: dict[str, Any] = {}
+            if args.inprocess_repeats > 0:
+                sizes = [int(k) for r in runs.values() for k in r["call_ms_median_by_batch_size"]]
+                more["inprocess"] = timer.time(sizes)
+                print(f"in process: {more['inprocess']['call_ms_median_by_batch_size']} ms by "
+                      "batch size", flush=True)
+            args.out.write_text(json.dumps({**head, "replicas": runs, **more}, indent=2) + "\n")
+
+        bench(checkpoint, args.adapter, args.params, args.device, args.workers, args.requests,
+              args.replicas, args.max_batch, args.max_wait_ms, done=write)
 
 if __name__ == "__main__":
     main()

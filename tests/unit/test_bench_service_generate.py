@@ -34,7 +34,9 @@ def test_every_replica_count_serves_every_answer_once(tmp_path: Path) -> None:
         by_size = run["call_ms_median_by_batch_size"]
         assert set(by_size) <= {"1", "2"} and all(ms > 0 for ms in by_size.values())
         assert 0 < run["wall_s_max"] <= run["window_s"]
-    # the same part in process, at every batch size a copy reached
+    # the same part in process, at every batch size a copy reached, timed after each count (so
+    # that a run stopped during a later count keeps the figures of the earlier ones)
+    assert p.stdout.count("in process:") == 2, p.stdout
     reached = {k for run in res["replicas"].values() for k in run["call_ms_median_by_batch_size"]}
     inproc = res["inprocess"]
     assert set(inproc["call_ms_median_by_batch_size"]) == reached and inproc["repeats"] == 1
