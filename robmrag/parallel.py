@@ -310,8 +310,9 @@ class WorkerPool(Generic[T, R]):
 
         A dead worker's code is read once the process is reaped, not at the first look: the
         executor's own thread reaps its processes as it breaks, and a look that falls between
-        its ``waitpid`` and its storing of the code reads ``None`` (the CI run of 2026-12-24
-        gave up a task as ``worker unknown`` so, where the worker had exited with 139).
+        its ``waitpid`` and its storing of the code reads ``None``. That is the likely cause of
+        a CI run of 2026-12-24 that gave up a task as ``worker unknown`` where the worker had
+        exited with 139 (not reproduced here: 25 runs under load gave the code every time).
         """
         procs = {**self._procs, **(getattr(self._pool, "_processes", None) or {})}
         killed: set[int] = set()

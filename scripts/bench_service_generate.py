@@ -239,5 +239,6 @@ def main(argv: list[str] | None = None) -> None:
         bench(checkpoint, args.adapter, args.params, args.device, args.workers, args.requests,
               args.replicas, args.max_batch, args.max_wait_ms, done=write)
 
+
 if __name__ == "__main__":
     main()
