@@ -116,21 +116,25 @@ class InprocessTimer:
         self.args = (checkpoint, adapter, str(params), device)
         self.params, self.repeats, self.threads = params, repeats, threads
         self.part: Any = None
+        self.side = 0
         self.by_size: dict[str, float] = {}
 
-    def time(self, sizes: list[int]) -> dict[str, Any]:
-        """Time each of ``sizes`` not yet timed; every figure so far, as the JSON's
-        ``inprocess``."""
+    def _build(self) -> None:
         import torch
 
         from robmrag.config import load_params
 
         torch.set_num_threads(self.threads)
-        side = int(load_params(self.params)[1].pretrain.image_side)
+        self.side = int(load_params(self.params)[1].pretrain.image_side)
+        self.part = generate_parts(*self.args)["generate"]
+
+    def time(self, sizes: list[int]) -> dict[str, Any]:
+        """Time each of ``sizes`` not yet timed; every figure so far, as the JSON's
+        ``inprocess``."""
         for n in sorted(set(sizes) - {int(k) for k in self.by_size}):
             if self.part is None:
-                self.part = generate_parts(*self.args)["generate"]
-            inputs = synthetic_inputs(n, side, 7)
+                self._build()
+            inputs = synthetic_inputs(n, self.side, 7)
             self.part(inputs)  # warm-up at this size
             times = []
             for _ in range(self.repeats):
